@@ -1,0 +1,123 @@
+"""SE(2) geometry: poses, composition, inverse, the paper's ``⊗`` and batch point transforms.
+
+A pose ``(x, y, theta)`` is the frame of a body in a parent frame: position in metres, heading in radians,
+counter-clockwise from the parent's x axis. Every function here is pure and works on numpy arrays, so that
+sensing and map merging can transform whole maps in one call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+def wrap_angle(theta):
+    """Wrap an angle (rad, scalar or array) to [-pi, pi)."""
+    return (np.asarray(theta) + np.pi) % TWO_PI - np.pi
+
+
+@dataclass(frozen=True, slots=True)
+class Pose2:
+    """A rigid SE(2) transform: the pose of a frame in its parent frame."""
+
+    x: float = 0.0  # [m]
+    y: float = 0.0  # [m]
+    theta: float = 0.0  # heading [rad]
+
+    @classmethod
+    def from_array(cls, a) -> "Pose2":
+        return cls(float(a[0]), float(a[1]), float(a[2]))
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.theta], dtype=float)
+
+    def compose(self, other: "Pose2") -> "Pose2":
+        """``self ∘ other``: ``other`` expressed in ``self``'s frame, mapped to ``self``'s parent."""
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        return Pose2(
+            self.x + c * other.x - s * other.y,
+            self.y + s * other.x + c * other.y,
+            float(wrap_angle(self.theta + other.theta)),
+        )
+
+    def inverse(self) -> "Pose2":
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        return Pose2(-c * self.x - s * self.y, s * self.x - c * self.y, float(wrap_angle(-self.theta)))
+
+    def __matmul__(self, other: "Pose2") -> "Pose2":
+        return self.compose(other)
+
+
+def relative_pose(of: Pose2, wrt: Pose2) -> Pose2:
+    """``Q^{[j,i]}``: the pose of frame ``of`` (vehicle j) with respect to frame ``wrt`` (vehicle i).
+
+    Both are given in a common (world) frame. paper Eq. (1).
+    """
+    return wrt.inverse().compose(of)
+
+
+def transform_points(pose: Pose2, points) -> np.ndarray:
+    """Map ``(N, 2)`` points from ``pose``'s frame to its parent frame."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    c, s = np.cos(pose.theta), np.sin(pose.theta)
+    out = np.empty_like(p)
+    out[:, 0] = pose.x + c * p[:, 0] - s * p[:, 1]
+    out[:, 1] = pose.y + s * p[:, 0] + c * p[:, 1]
+    return out
+
+
+def to_frame(pose: Pose2, points) -> np.ndarray:
+    """Map ``(N, 2)`` points from ``pose``'s parent frame into ``pose``'s frame (inverse of transform_points)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    c, s = np.cos(pose.theta), np.sin(pose.theta)
+    dx, dy = p[:, 0] - pose.x, p[:, 1] - pose.y
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+
+
+def otimes(poses, q: Pose2) -> np.ndarray:
+    """The paper's ``Z ⊗ Q``: re-express ``(N, 3)`` poses of a map in the frame that ``q`` is relative to.
+
+    ``q`` is ``Q^{[j,i]}``, the pose of the sender j in the receiver i's frame; ``poses`` are in j's frame.
+    The result is in i's frame. paper Eq. (1).
+    """
+    p = np.asarray(poses, dtype=float).reshape(-1, 3)
+    out = np.empty_like(p)
+    out[:, :2] = transform_points(q, p[:, :2])
+    out[:, 2] = wrap_angle(p[:, 2] + q.theta)
+    return out
+
+
+def rotation(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def box_corners(x, y, heading, length, width) -> np.ndarray:
+    """Corners of oriented rectangles (vehicle footprints), counter-clockwise: ``(N, 4, 2)`` [m].
+
+    Every argument is a scalar or an ``(N,)`` array; the box is centred on ``(x, y)``.
+    """
+    x, y, heading, length, width = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, float)) for a in (x, y, heading, length, width)))
+    hl, hw = length / 2.0, width / 2.0
+    local = np.stack(
+        [np.stack([hl, hw], -1), np.stack([-hl, hw], -1), np.stack([-hl, -hw], -1), np.stack([hl, -hw], -1)], axis=1
+    )  # (N, 4, 2)
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    out = np.empty_like(local)
+    out[..., 0] = x[:, None] + c * local[..., 0] - s * local[..., 1]
+    out[..., 1] = y[:, None] + s * local[..., 0] + c * local[..., 1]
+    return out
+
+
+def boxes_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Separating-axis test for two convex polygons given as ``(M, 2)`` corner arrays."""
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+        pa, pb = a @ normals.T, b @ normals.T
+        if np.any((pa.max(0) < pb.min(0)) | (pb.max(0) < pa.min(0))):
+            return False
+    return True
