@@ -1,0 +1,69 @@
+import numpy as np
+import pytest
+
+from cpod_common import scenarios
+from cpod_common.scenarios import ScenarioError
+
+GOOD = scenarios.resolve("t_junction").read_text()
+
+
+def load_text(tmp_path, text, name="broken.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return scenarios.load(p)
+
+
+def test_both_shipped_scenarios_load_and_are_listed():
+    names = scenarios.available()
+    assert {"t_junction", "single_lane"} <= set(names)
+    for n in ("t_junction", "single_lane"):
+        sc = scenarios.load(n)
+        assert sc.ego.id == "ego"
+        assert any(v.role == "iov" for v in sc.vehicles)
+
+
+@pytest.mark.parametrize(
+    "old, new, field, problem",
+    [
+        ("speed_limit_mps = 10.0", "speed_limit_mps = -3.0", "lanes[0].speed_limit_mps", "out of range"),
+        ("speed_limit_mps = 10.0", 'speed_limit_mps = "fast"', "lanes[0].speed_limit_mps", "expected a number"),
+        ("range_m = 50.0", "range_m = 50.0\nrange_ft = 3", "sensor", "unknown key 'range_ft'"),
+        ('route = "main_east"', 'route = "nowhere"', "vehicles[2].route", "unknown route"),
+        ('lanes = ["main_east_in", "main_east_out"]', 'lanes = ["main_east_in", "bogus"]', "routes[1].lanes", "unknown lane"),
+        ("connected = true", "connected = 1", "vehicles[0].connected", "expected true or false"),
+        ("dt_s = 0.1 ", "dt_s = 0.3 ", "sim", "whole number of ticks"),
+        ('ahead_of = "ego"', 'ahead_of = "hidden"', "vehicles[1].start.ahead_of", "not a vehicle listed earlier"),
+        ("uniform = [11.0, 16.0]", "uniform = [16.0, 11.0]", "vehicles[1].start.gap_m", "below the lower bound"),
+        ('id = "ego"', 'id = "e/go"', "vehicles[0].id", "is not an id"),
+    ],
+)
+def test_a_broken_file_names_the_file_the_field_and_the_problem(tmp_path, old, new, field, problem):
+    assert old in GOOD, old
+    with pytest.raises(ScenarioError) as err:
+        load_text(tmp_path, GOOD.replace(old, new, 1))
+    msg = str(err.value)
+    assert "broken.toml" in msg and field in msg and problem in msg, msg
+
+
+def test_invalid_toml_and_unknown_names(tmp_path):
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_text(tmp_path, "name = [unterminated")
+    with pytest.raises(ScenarioError, match="unknown scenario 'nope'.*t_junction"):
+        scenarios.load("nope")
+    with pytest.raises(ScenarioError, match="no such scenario file"):
+        scenarios.load(tmp_path / "missing.toml")
+
+
+def test_a_seed_selects_one_trial(t_junction):
+    a, b, c = t_junction.draw(7), t_junction.draw(7), t_junction.draw(8)
+    assert a == b
+    assert a != c
+    gaps = [t_junction.draw(s).vehicles["iov"].s - t_junction.draw(s).vehicles["ego"].s - 4.5 for s in range(50)]
+    assert 11.0 <= min(gaps) and max(gaps) <= 16.0 and np.std(gaps) > 0.5
+
+
+def test_the_single_lane_front_vehicle_stops_mid_run(single_lane):
+    front = single_lane.draw(3).vehicles["front"]
+    assert front.intention_at(0.0).name == "NORMAL"
+    assert 4.0 <= front.switch_time <= 7.0
+    assert front.intention_at(front.switch_time + 0.1).name == "STOPPING"
