@@ -1,0 +1,116 @@
+"""The in-process, lockstep Simulation: the world and one agent per vehicle on the same ticks.
+
+Each tick: the world hands every agent its SensorFrame; the agents act (all before any vehicle moves); the
+V2V maps that agents subscribed to are delivered on the next tick, as the bridge does; then the world
+integrates one physics tick. The same agent classes run inside the Zenoh services, so a distributed lockstep
+run and this Simulation make the same decisions for the same seed and budget.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+from .messages import Control, SensingMap, SensorFrame, encode
+from .metrics import RunRecorder
+from .scenarios import Scenario, Trial
+from .vehicle_agent import DriverAgent, VehicleAgent
+from .world import World
+
+
+@dataclass
+class RunResult:
+    scenario: str
+    seed: int
+    ticks: int
+    collisions: list[tuple[int, str, str]]
+    metrics: dict
+    trajectory: list[dict] = field(default_factory=list)  # per tick: t, and (x, y, v) per vehicle
+    late: list[tuple[int, str]] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"scenario": self.scenario, "seed": self.seed, "ticks": self.ticks,
+                "collisions": len(self.collisions), **self.metrics}
+
+
+def default_agents(scenario: Scenario, trial: Trial) -> dict[str, VehicleAgent]:
+    """Every vehicle, the ego included, on the driver model."""
+    return {v.id: DriverAgent(v.id, scenario, trial.vehicles[v.id]) for v in scenario.vehicles}
+
+
+def iov_of(scenario: Scenario) -> str | None:
+    return next((v.id for v in scenario.vehicles if v.role == "iov"), None)
+
+
+class Simulation:
+    """Lockstep simulation of one trial; deterministic under the trial seed."""
+
+    def __init__(self, scenario: Scenario, seed: int, agents: Mapping[str, VehicleAgent] | None = None,
+                 trial: Trial | None = None):
+        """``trial`` overrides the situation drawn from ``seed`` (to force intentions in a study, say)."""
+        self.scenario = scenario
+        self.trial = trial if trial is not None else scenario.draw(seed)
+        self.world = World(scenario, self.trial)
+        self.agents = dict(agents) if agents is not None else default_agents(scenario, self.trial)
+        missing = set(self.world.ids) - set(self.agents)
+        if missing:
+            raise ValueError(f"no agent for vehicle(s) {', '.join(sorted(missing))}")
+        self.ego = scenario.ego.id
+        self.iov = iov_of(scenario)
+        ego_route = scenario.network.routes[scenario.ego.route]
+        self.goal_s = ego_route.length - scenario.sim.goal_margin
+        self.recorder = RunRecorder(self.ego, self.iov, tuple(v.id for v in scenario.vehicles if v.role == "obstacle"),
+                                    scenario.sim.dt)
+        self._pending: dict[str, dict[str, SensingMap]] = {vid: {} for vid in self.world.ids}
+        self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
+
+    def _connected(self, vid: str) -> bool:
+        return self.scenario.vehicle(vid).connected
+
+    def step(self) -> dict[str, Control]:
+        """One tick: sense, act, exchange maps, integrate. Returns the controls applied."""
+        w = self.world
+        frames = w.sensor_frames()
+        if self.iov is not None:
+            self.recorder.observe_iov_map(w.tick, {o.id for o in frames[self.iov].map.objects})
+        controls = {vid: self.agents[vid].act(frames[vid], self._pending[vid]) for vid in w.ids}
+        self._pending = {vid: self._deliver(vid, frames) for vid in w.ids}
+        decision = getattr(self.agents[self.ego], "last_decision", None)
+        if decision is not None and decision.tick != w.tick:
+            decision = None
+        w.step(controls)
+        s_ego = w.s[self.ego]
+        clearance = w.clearance(self.ego, self.iov) if self.iov is not None else None
+        self.recorder.observe(w.tick, clearance, controls[self.ego].acc,
+                              (decision.a_acc, decision.a_cpod) if decision is not None else None,
+                              s_ego >= self.goal_s)
+        return controls
+
+    def _deliver(self, vid: str, frames: dict[str, SensorFrame]) -> dict[str, SensingMap]:
+        """The maps ``vid`` subscribed to after acting, for delivery next tick (link range applies)."""
+        out = {}
+        for src in self.agents[vid].v2v_sources():
+            if src not in frames or not self._connected(src):
+                continue
+            a, b = self.world.states[vid], self.world.states[src]
+            if math.hypot(a.x - b.x, a.y - b.y) > self.scenario.link.range_m:
+                continue
+            out[src] = frames[src].map
+            self.recorder.v2v_bytes += len(encode(frames[src].map))
+        return out
+
+    def done(self) -> bool:
+        w = self.world
+        return (w.t >= self.scenario.sim.max_time - 1e-9 or w.ego_collided()
+                or w.s[self.ego] >= self.goal_s)
+
+    def run(self, on_tick: Callable[["Simulation", dict[str, Control]], None] | None = None) -> RunResult:
+        traj = []
+        while not self.done():
+            controls = self.step()
+            traj.append({"t": self.world.t, **{vid: (st.x, st.y, st.speed) for vid, st in self.world.states.items()}})
+            if on_tick is not None:
+                on_tick(self, controls)
+        return RunResult(self.scenario.name, self.trial.seed, self.world.tick, list(self.world.collisions),
+                         self.recorder.summary(len(self.world.collisions)), traj, list(self.world.late))

@@ -1,0 +1,38 @@
+"""The ``cpod`` command as a user runs it: a subprocess, its output, its exit code."""
+
+import json
+import subprocess
+import sys
+
+
+def cpod(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "cpod_common.cli", *args], capture_output=True, text=True,
+                          timeout=120, cwd=cwd)
+
+
+def test_scenarios_lists_both():
+    r = cpod("scenarios")
+    assert r.returncode == 0
+    assert "t_junction" in r.stdout and "single_lane" in r.stdout
+
+
+def test_run_prints_a_line_per_second_and_writes_results(tmp_path):
+    r = cpod("run", "--scenario", "t_junction", "--seed", "3", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    lines = [l for l in r.stdout.splitlines() if l.strip()[:1].isdigit()]
+    assert len(lines) >= 10
+    res = json.loads((tmp_path / "results.json").read_text())
+    for key in ("scenario", "seed", "ticks", "collisions", "boc_m", "moc_m", "time_to_goal_s", "active_share"):
+        assert key in res
+    assert res["scenario"] == "t_junction" and res["seed"] == 3 and res["collisions"] == 0
+
+
+def test_bad_input_exits_nonzero_with_a_one_line_reason(tmp_path):
+    r = cpod("run", "--scenario", "nope")
+    assert r.returncode == 2 and "unknown scenario 'nope'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = cpod("run", "--seed", "minus")
+    assert r.returncode == 2 and "--seed" in r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[[lanes]]\nid = "a"\npoints = [[0, 0]]\nspeed_limit_mps = 5\n')
+    r = cpod("run", "--scenario", str(bad))
+    assert r.returncode == 2 and "lanes[0].points" in r.stderr
