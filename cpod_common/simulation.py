@@ -1,8 +1,8 @@
 """The in-process, lockstep Simulation: the world and one agent per vehicle on the same ticks.
 
-Each tick: the world hands every agent its SensorFrame; the agents act (all before any vehicle moves); the
-V2V maps that agents subscribed to are delivered on the next tick, as the bridge does; then the world
-integrates one physics tick. The same agent classes run inside the Zenoh services, so a distributed lockstep
+Each tick: the world hands every agent its SensorFrame, together with this tick's sensing map of every
+vehicle the agent subscribed to while acting on the previous tick (the paper's delay-free link); the agents
+act, all before any vehicle moves; then the world integrates one physics tick. The same agent classes run inside the Zenoh services, so a distributed lockstep
 run and this Simulation make the same decisions for the same seed and budget.
 """
 
@@ -62,7 +62,6 @@ class Simulation:
         self.goal_s = ego_route.length - scenario.sim.goal_margin
         self.recorder = RunRecorder(self.ego, self.iov, tuple(v.id for v in scenario.vehicles if v.role == "obstacle"),
                                     scenario.sim.dt)
-        self._pending: dict[str, dict[str, SensingMap]] = {vid: {} for vid in self.world.ids}
         self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
 
     def _connected(self, vid: str) -> bool:
@@ -74,8 +73,9 @@ class Simulation:
         frames = w.sensor_frames()
         if self.iov is not None:
             self.recorder.observe_iov_map(w.tick, {o.id for o in frames[self.iov].map.objects})
-        controls = {vid: self.agents[vid].act(frames[vid], self._pending[vid]) for vid in w.ids}
-        self._pending = {vid: self._deliver(vid, frames) for vid in w.ids}
+        # a subscription made while acting on the previous tick receives this tick's maps (no link delay)
+        v2v = {vid: self._deliver(vid, frames) for vid in w.ids}
+        controls = {vid: self.agents[vid].act(frames[vid], v2v[vid]) for vid in w.ids}
         decision = getattr(self.agents[self.ego], "last_decision", None)
         if decision is not None and decision.tick != w.tick:
             decision = None
@@ -88,7 +88,7 @@ class Simulation:
         return controls
 
     def _deliver(self, vid: str, frames: dict[str, SensorFrame]) -> dict[str, SensingMap]:
-        """The maps ``vid`` subscribed to after acting, for delivery next tick (link range applies)."""
+        """This tick's maps of the vehicles ``vid`` subscribes to (link range applies); bytes are metered."""
         out = {}
         for src in self.agents[vid].v2v_sources():
             if src not in frames or not self._connected(src):
