@@ -33,6 +33,7 @@ class DriverParams:
     lane_half_width: float = 2.25  # lateral offset under which an object is on a route [m]
     max_heading_error: float = 1.0  # heading difference under which an object drives along a route [rad]
     look_ahead: float = 80.0  # how far ahead along routes objects matter [m]
+    anticipation_decel: float = 0.8  # braking for a lower limit ahead starts when it needs this much [m/s²]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,11 +92,12 @@ class DriverModel:
         v_des = self.speed_target(s)
         acc = float(np.clip(p.speed_gain * (v_des - v), -p.comfort_decel, p.max_accel))
         change = self.route.next_limit_change(s)
-        if change is not None and factor > 0:  # slow down ahead of a lower limit
+        if change is not None and factor > 0:  # slow down ahead of a lower limit, once it takes real braking
             dist, limit = change
             v_next = factor * limit
-            if v > v_next and dist > 0.0:
-                acc = min(acc, -(v**2 - v_next**2) / (2.0 * max(dist, 0.5)))
+            needed = (v**2 - v_next**2) / (2.0 * max(dist, 0.5)) if v > v_next else 0.0
+            if needed > p.anticipation_decel:
+                acc = min(acc, -needed)
         gap, v_lead = self._leader(s, others)
         if gap is not None:
             acc = min(acc, self._follow(v, gap, v_lead))

@@ -75,7 +75,8 @@ class Polyline:
         i = int(np.argmin(dist2))
         s = float(self.s[i] + u[i] * self._seg_len[i])
         cross = self._seg[i, 0] * d[i, 1] - self._seg[i, 1] * d[i, 0]
-        return s, float(np.sign(cross) * np.sqrt(dist2[i]))
+        # a point in line with a segment but beyond its clamped end has cross == 0: it is still off the line
+        return s, float((1.0 if cross >= 0 else -1.0) * np.sqrt(dist2[i]))
 
 
 @dataclass(frozen=True, eq=False)
