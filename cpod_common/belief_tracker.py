@@ -20,6 +20,10 @@ Choices (documented here once):
   over its route, narrowed by the lanes it is seen on; the update is over (route, intention) pairs, then
   kept factorised, so the likelihood is the mixture over the candidate routes.
 * **Sensor noise.** When the map reports a speed variance, it is added to ``Σ²``.
+* **Anticipation.** The "reaction" compared with the road context is the speed the vehicle is heading for,
+  ``v + τ·a`` (``τ = anticipation_s``; ``a`` from its last two consecutive observations, clipped), not only
+  its speed now. A car braking hard at 8 m/s on a 10 m/s road is about to be slow, and a driver would
+  read it so; with ``τ = 0`` this is the paper's plain speed deviation.
 * **Numerics.** Log-space update, then a floor (``min_prob``) and renormalisation: never NaN, never all zero.
   An observation that is not finite, or off every lane, counts as unseen.
 
@@ -53,6 +57,9 @@ class BeliefConfig:
     prior: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)  # in Intention order
     min_prob: float = 1e-6  # floor of every belief entry [-]
     use_sensor_variance: bool = True  # add the map's speed variance to Σ²
+    anticipation_s: float = 1.0  # τ of the anticipated speed v + τ·a; 0 gives the paper's plain speed [s]
+    update_period_s: float = 0.5  # time between updates, to turn speed changes into accelerations [s]
+    max_accel_estimate: float = 4.0  # |a| clip on the estimated acceleration [m/s²]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +98,7 @@ class _Track:
     fix: LaneFix | None = None  # where it was last seen on the road
     seen_updates: int = 0  # updates in which it was observed
     unseen_updates: int = 0  # consecutive updates without an observation
+    last_speed: float | None = None  # observed speed at the last update it was seen in [m/s]
 
 
 def _as_observations(objects) -> list[SpeedObservation]:
@@ -165,7 +173,13 @@ class BeliefTracker:
         rids = list(routes)
         v_ref = np.array([float(self.road.v_ref_route(r, fix.route_s[r])) for r in rids])
         var = max(obs.speed_var, 0.0) if self.config.use_sensor_variance else 0.0
-        loglik = intention_log_likelihood(obs.speed, v_ref, self.road.speed_sigma(v_ref), var)  # (routes, 4)
+        cfg = self.config
+        speed = obs.speed
+        if track.last_speed is not None and track.unseen_updates == 0 and cfg.anticipation_s > 0:
+            accel = np.clip((obs.speed - track.last_speed) / cfg.update_period_s, -cfg.max_accel_estimate,
+                            cfg.max_accel_estimate)
+            speed = max(obs.speed + cfg.anticipation_s * float(accel), 0.0)
+        loglik = intention_log_likelihood(speed, v_ref, self.road.speed_sigma(v_ref), var)  # (routes, 4)
         predicted = track.belief @ self._transition  # Σ_ι' P(ι|ι') b(ι'), paper Eq. (7)
         # joint (route, intention) posterior, kept factorised: the speed informs the route choice too
         joint = loglik + np.log([routes[r] for r in rids])[:, None] + np.log(predicted)[None, :]
@@ -177,6 +191,7 @@ class BeliefTracker:
         w = np.exp(log_routes - log_routes.max())
         track.routes = {r: float(p) for r, p in zip(rids, w / w.sum()) if p > 0}
         track.fix = fix
+        track.last_speed = float(obs.speed)
         track.seen_updates += 1
         track.unseen_updates = 0
         self._tracks[obs.id] = track

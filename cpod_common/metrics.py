@@ -5,7 +5,8 @@ The definitions:
 - **MOC**, minimal obstacle clearance: the smallest ego–IOV bumper-to-bumper gap over the run [m].
 - **BOC**, braking obstacle clearance: the ego–IOV gap at the ego's first DECELERATE once the IOV's
   interaction with an obstacle vehicle has begun, that is once an obstacle appears in the IOV's sensing
-  map [m]; NaN when the ego never decelerates after that.
+  map [m]; NaN when the ego never decelerates after that. For a planning ego DECELERATE is its decision
+  (not what its speed governor does); for a driver-model ego, a command under -0.5 m/s².
 - **time to goal**: simulated time until the ego reaches its goal [s]; NaN if it does not.
 """
 
@@ -38,11 +39,12 @@ class RunRecorder:
             self.interaction_tick = tick
 
     def observe(self, tick: int, clearance: float | None, ego_acc: float, decision: tuple[str, str] | None,
-                at_goal: bool) -> None:
-        """One tick: the ego–IOV gap [m], the ego's commanded acceleration, its decision if one was made."""
+                new_decision: bool, at_goal: bool) -> None:
+        """One tick: the ego–IOV gap [m], the ego's commanded acceleration, and its decision in force
+        (``(a_acc, a_cpod)``, None for a driver-model ego), which was made on this tick if ``new_decision``."""
         if clearance is not None:
             self.moc = min(self.moc, clearance)
-        if decision is not None:
+        if new_decision:
             self.decision_steps += 1
             self.active_steps += decision[1] == "ACTIVE"
         decelerating = decision[0] == "DECELERATE" if decision is not None else ego_acc < DECELERATE_BELOW

@@ -28,6 +28,7 @@ class RunResult:
     metrics: dict
     trajectory: list[dict] = field(default_factory=list)  # per tick: t, and (x, y, v) per vehicle
     late: list[tuple[int, str]] = field(default_factory=list)
+    decisions: list = field(default_factory=list)  # the ego's Decision messages
 
     def as_dict(self) -> dict:
         return {"scenario": self.scenario, "seed": self.seed, "ticks": self.ticks,
@@ -62,7 +63,7 @@ class Simulation:
         self.goal_s = ego_route.length - scenario.sim.goal_margin
         self.recorder = RunRecorder(self.ego, self.iov, tuple(v.id for v in scenario.vehicles if v.role == "obstacle"),
                                     scenario.sim.dt)
-        self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
+        self.decisions: list = []  # the ego's Decision messages, one per decision tick
 
     def _connected(self, vid: str) -> bool:
         return self.scenario.vehicle(vid).connected
@@ -77,14 +78,14 @@ class Simulation:
         v2v = {vid: self._deliver(vid, frames) for vid in w.ids}
         controls = {vid: self.agents[vid].act(frames[vid], v2v[vid]) for vid in w.ids}
         decision = getattr(self.agents[self.ego], "last_decision", None)
-        if decision is not None and decision.tick != w.tick:
-            decision = None
+        new_decision = decision is not None and decision.tick == w.tick
+        if new_decision:
+            self.decisions.append(decision)
         w.step(controls)
-        s_ego = w.s[self.ego]
         clearance = w.clearance(self.ego, self.iov) if self.iov is not None else None
         self.recorder.observe(w.tick, clearance, controls[self.ego].acc,
                               (decision.a_acc, decision.a_cpod) if decision is not None else None,
-                              s_ego >= self.goal_s)
+                              new_decision, w.s[self.ego] >= self.goal_s)
         return controls
 
     def _deliver(self, vid: str, frames: dict[str, SensorFrame]) -> dict[str, SensingMap]:
@@ -113,4 +114,5 @@ class Simulation:
             if on_tick is not None:
                 on_tick(self, controls)
         return RunResult(self.scenario.name, self.trial.seed, self.world.tick, list(self.world.collisions),
-                         self.recorder.summary(len(self.world.collisions)), traj, list(self.world.late))
+                         self.recorder.summary(len(self.world.collisions)), traj, list(self.world.late),
+                         list(self.decisions))

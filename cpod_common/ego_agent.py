@@ -1,0 +1,200 @@
+"""The ego vehicle's agent: own SensorFrame (+ the IOV's SensingMap) → extended map → beliefs → DESPOT → Decision.
+
+Every decision period (0.5 s) it merges the IOV's map when one arrived and is fresh (paper Eq. 2), updates
+the intention beliefs (paper Eq. 7), identifies the IOV, builds the CPoD POMDP over the extended map's
+vehicles and plans with DESPOT. Between decisions it holds ``a_acc`` and steers by pure pursuit every tick.
+
+Modes, for the paper's comparison (§V-B):
+- ``cpod``: the POMDP decides both ``a_acc`` and ``a_cpod``;
+- ``cpwo``: never ACTIVE; ``cpw``: always ACTIVE (the POMDP still chooses ``a_acc``, with ``a_cpod`` pinned);
+- ``rule``: ACTIVE while the IOV decelerates or its NORMAL belief is under 0.5; ``a_acc`` from the POMDP.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from .belief_tracker import BeliefTracker
+from .cpod_model import (ACC_NAMES, ACTIVE, CPOD_NAMES, DEACTIVE, GRID, CpodConfig, CpodModel, EgoValueTable, ModelVehicle,
+                         PlanningContext, RouteTables, ego_command, split_action)
+from .intention import Intention
+from .iov import identify_iov
+from .kinematics import PurePursuit
+from .messages import Control, Decision, PlannerStats, SensingMap, SensorFrame
+from .perception import merge_maps
+from .pomdp.despot import Despot, DespotConfig
+from .road_context import RoadContext
+from .scenarios import Scenario, VehicleInit
+from .vehicle_agent import perceived_objects
+
+MODES = ("cpod", "cpwo", "cpw", "rule")
+PLANNER_STREAM = 2  # decision k's generators are seeded with [seed, PLANNER_STREAM, tick]
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """DESPOT settings of the ego and its freshness bound on V2V maps; a scenario's ``[planner]`` overrides."""
+
+    num_scenarios: int = 100  # K
+    search_depth: int = 20  # D: 10 s ahead at 0.5 s a step
+    rollout_depth: int = 8  # default-policy rollouts stop here and take the model's tail value
+    max_trials: int | None = 30  # a trial budget makes decisions deterministic; None uses wall time
+    time_per_move: float = 0.1  # wall budget when max_trials is None [s]
+    xi: float = 0.95
+    pruning_constant: float = 0.0  # lambda
+    discount: float = 0.95
+    map_max_age_s: float = 0.5  # an IOV map older than this is ignored
+    relevance_m: float = 100.0  # vehicles farther than this from the ego stay out of the model
+    model: CpodConfig = field(default_factory=CpodConfig)
+
+    @classmethod
+    def from_table(cls, table: dict) -> "PlannerConfig":
+        table = dict(table)
+        model = CpodConfig.from_table(table.pop("model", {}))
+        unknown = set(table) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"planner: unknown key {sorted(unknown)[0]!r}")
+        kw = {}
+        for k, v in table.items():
+            default = cls.__dataclass_fields__[k].default
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"planner.{k}: expected a number, got {v!r}")
+            kw[k] = int(v) if isinstance(default, int) or k == "max_trials" else float(v)
+        if kw.get("max_trials", 1) is not None and kw.get("max_trials", 1) <= 0:
+            kw["max_trials"] = None  # 0 in a file means: use the wall-time budget
+        return cls(model=model, **kw)
+
+
+def ego_allowed_speeds(route, comfort_decel: float, length: float) -> np.ndarray:
+    """The ego's speed governor along its route on a ``GRID`` grid: the limit, and slowing ahead of a lower one."""
+    grid = np.arange(0.0, length, GRID)
+    allowed = np.asarray(route.speed_limit(grid), dtype=float).copy()
+    for i in range(len(grid) - 2, -1, -1):  # v² ≤ v_next² + 2 b ds
+        allowed[i] = min(allowed[i], math.sqrt(allowed[i + 1] ** 2 + 2.0 * comfort_decel * GRID))
+    return allowed
+
+
+class EgoAgent:
+    """The ego's decision making with cooperative perception on demand."""
+
+    def __init__(self, scenario: Scenario, init: VehicleInit, mode: str = "cpod", seed: int = 0,
+                 planner: PlannerConfig | None = None, road_context: RoadContext | None = None):
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}; expected one of {', '.join(MODES)}")
+        spec = scenario.ego
+        self.vehicle_id = spec.id
+        self.scenario, self.mode, self.seed = scenario, mode, seed
+        self.cfg = planner or PlannerConfig.from_table(scenario.planner)
+        self.route = scenario.network.routes[spec.route]
+        self.goal_s = self.route.length - scenario.sim.goal_margin
+        self.context = road_context or RoadContext.build(scenario)
+        self.tables = RouteTables.build(scenario.network, self.context.v_ref_route)
+        self.route_index = self.tables.route_ids.index(spec.route)
+        self.allowed = ego_allowed_speeds(self.route, self.cfg.model.comfort_decel, self.tables.v_ref.shape[1] * GRID)
+        self.ego_value = EgoValueTable.build(self.allowed, self.goal_s, self.cfg.model, self.cfg.discount,
+                                             self.cfg.search_depth)
+        self.beliefs = BeliefTracker(self.context, self.vehicle_id)
+        self.connected = {v.id for v in scenario.vehicles if v.connected and v.id != spec.id}
+        self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
+        self.tracker = PurePursuit()
+        self.s = init.s
+        self.a_acc, self.a_cpod = 2, DEACTIVE  # CONSTANT, DEACTIVE until the first decision
+        self.iov: str | None = None
+        self.last_decision: Decision | None = None
+        self.last_iov_map: SensingMap | None = None
+        self._prev_iov_speed: float | None = None
+        self.v2v_bytes = 0
+
+    # ---------------------------------------------------------------- per tick
+    def act(self, frame: SensorFrame, v2v: Mapping[str, SensingMap] | None = None) -> Control:
+        own = frame.own
+        steer, self.s = self.tracker.steer(self.route, own.x, own.y, own.heading, own.speed, self.s)
+        for src, smap in (v2v or {}).items():
+            if src == self.iov:
+                self.last_iov_map = smap
+        if frame.tick % self.decision_every == 0:
+            self.decide(frame)
+        acc = float(ego_command(np.array([self.a_acc]), np.array([own.speed]), self._allowed_at(self.s),
+                                self.cfg.model, dt=self.scenario.sim.dt)[0])
+        return Control(self.vehicle_id, frame.tick, acc, steer)
+
+    def v2v_sources(self) -> tuple[str, ...]:
+        return (self.iov,) if self.a_cpod == ACTIVE and self.iov is not None else ()
+
+    def _allowed_at(self, s: float) -> np.ndarray:
+        return np.array([self.allowed[min(int(s / GRID), len(self.allowed) - 1)]])
+
+    # ---------------------------------------------------------------- per decision
+    def extended_map(self, frame: SensorFrame) -> SensingMap:
+        """paper Eq. (2): the own map, merged with the IOV's when it arrived and is fresh enough."""
+        m = self.last_iov_map
+        if m is None or self.a_cpod != ACTIVE or frame.t - m.t > self.cfg.map_max_age_s + 1e-9:
+            return frame.map
+        return merge_maps(frame.map, [m])
+
+    def decide(self, frame: SensorFrame) -> Decision:
+        own_ids = {o.id for o in frame.map.objects}
+        merged = self.extended_map(frame)
+        objects = perceived_objects(merged)
+        self.beliefs.update(merged)
+        self.iov = identify_iov(self.route, self.s, objects, self.context, self.connected, ego_id=self.vehicle_id)
+        ctx = self._context(frame, objects, own_ids)
+        cpod_pin = self._pinned_cpod(objects)
+        model = CpodModel(ctx, self.tables, self.cfg.model, self.cfg.discount, pinned_cpod=cpod_pin)
+        rng = np.random.default_rng([self.seed, PLANNER_STREAM, frame.tick])
+        particles = model.initial_particles(self.cfg.num_scenarios, rng)
+        solver = Despot(model, DespotConfig(
+            num_scenarios=self.cfg.num_scenarios, search_depth=self.cfg.search_depth, xi=self.cfg.xi,
+            pruning_constant=self.cfg.pruning_constant, time_per_move=self.cfg.time_per_move,
+            max_trials=self.cfg.max_trials, max_policy_sim_len=self.cfg.rollout_depth,
+            seed=int(rng.integers(2**31))))
+        result = solver.search_particles(particles)
+        cpod, acc = model.full_action(result.action)
+        self.a_acc, self.a_cpod = int(acc), int(cpod)
+        beliefs = {vid: tuple(float(p) for p in b) for vid, b in self.beliefs.beliefs().items()}
+        self.last_decision = Decision(
+            self.vehicle_id, frame.tick, frame.t, ACC_NAMES[self.a_acc], CPOD_NAMES[self.a_cpod], self.iov, beliefs,
+            PlannerStats(result.trials, result.wall_time, result.root_value, result.root_lower, result.root_upper))
+        return self.last_decision
+
+    def _pinned_cpod(self, objects) -> int | None:
+        if self.mode == "cpwo":
+            return DEACTIVE
+        if self.mode == "cpw":
+            return ACTIVE
+        if self.mode == "rule":
+            iov = next((o for o in objects if o.id == self.iov), None)
+            if iov is None:
+                self._prev_iov_speed = None
+                return DEACTIVE
+            decelerating = self._prev_iov_speed is not None and iov.speed < self._prev_iov_speed - 0.25
+            self._prev_iov_speed = iov.speed
+            normal = self.beliefs.belief(iov.id)[Intention.NORMAL]
+            return ACTIVE if decelerating or normal < 0.5 else DEACTIVE
+        return None
+
+    def _context(self, frame: SensorFrame, objects, own_ids) -> PlanningContext:
+        own = frame.own
+        vehicles = []
+        for o in objects:
+            if o.id == self.vehicle_id or math.hypot(o.x - own.x, o.y - own.y) > self.cfg.relevance_m:
+                continue
+            where = self.context.locate(o.x, o.y, o.heading)
+            if where is None:
+                continue
+            # the tracker's route belief remembers, say, that a car came along the main road before a merge
+            probs = {r: p for r, p in self.beliefs.route_belief(o.id).items() if r in where.route_s} or where.routes
+            routes = [r for r in sorted(probs) if r in self.tables.route_ids and probs[r] > 0]
+            if not routes:
+                continue
+            vehicles.append(ModelVehicle(
+                o.id, tuple(self.tables.route_ids.index(r) for r in routes),
+                tuple(probs[r] for r in routes), tuple(where.route_s[r] for r in routes),
+                max(o.speed, 0.0), tuple(self.beliefs.belief(o.id)), o.id not in own_ids))
+        iov_slot = next((i for i, v in enumerate(vehicles) if v.id == self.iov), None)
+        return PlanningContext(self.route_index, self.s, max(own.speed, 0.0), self.goal_s, self.allowed,
+                               tuple(vehicles), iov_slot, self.ego_value)
