@@ -3,8 +3,10 @@
     cpod scenarios                       list the scenarios available by name
     cpod run --scenario t_junction       run one trial and write DIR/results.json
 
-``cpod run`` runs the in-process lockstep world; every vehicle, the ego included, is on the driver model
-until the ego's planner and the distributed services land.
+``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
+peer to peer over Zenoh on loopback, waits for the run to end and prints its summary. ``--in-process`` runs
+the same agents in the in-process lockstep :class:`~cpod_common.simulation.Simulation` instead (the
+reference the distributed lockstep run must match exactly).
 """
 
 from __future__ import annotations
@@ -12,12 +14,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import secrets
 import sys
 import time
 from pathlib import Path
 
 from . import scenarios
+from .keys import validate_run_id
+from .launcher import Launcher, RunLog, finite_or_null, local_services
+from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
+
+RUN_TIMEOUT_S = 600.0  # a local run that has not finished by then is stopped [s]
 
 
 def _nonneg_int(text: str) -> int:
@@ -30,19 +38,39 @@ def _nonneg_int(text: str) -> int:
     return v
 
 
-def _finite_or_null(d: dict) -> dict:
-    """JSON has no NaN: a metric that is undefined for the run (say, no time to goal) is written as null."""
-    return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in d.items()}
+def _pos_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def _run_id(text: str) -> str:
+    try:
+        return validate_run_id(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid run id {text!r} (1..64 characters of [A-Za-z0-9_.-])") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cpod", description="Cooperative perception on demand.")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("scenarios", help="list the scenarios available by name")
-    run = sub.add_parser("run", help="run one trial of a scenario")
+    run = sub.add_parser("run", help="run one trial of a scenario, every vehicle its own process")
     run.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
+    run.add_argument("--mode", choices=EGO_MODES, default=None,
+                     help="the ego's decision mode (default: cpod once the planner is there, else driver)")
     run.add_argument("--seed", type=_nonneg_int, default=0, help="selects the trial and seeds all noise")
-    run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>-<seed>-<time>)")
+    run.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                     help="lockstep: deterministic, as fast as the services go; realtime: ticks on the wall clock")
+    run.add_argument("--tick-timeout-s", type=_pos_float, default=5.0,
+                     help="lockstep: how long a tick waits for a vehicle before holding its last command [s]")
+    run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<run_id>)")
+    run.add_argument("--run-id", type=_run_id, default=None, help="the Zenoh namespace cpod/<run_id> (default: generated)")
+    run.add_argument("--in-process", action="store_true", help="run the in-process Simulation instead of the services")
     run.add_argument("--quiet", action="store_true", help="print only the summary")
     return parser
 
@@ -54,34 +82,91 @@ def cmd_scenarios(_args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
-    scenario = scenarios.load(args.scenario)
-    sim = Simulation(scenario, args.seed)
+def _print_summary(res: dict, sim_dt: float, wall: float, out: Path) -> None:
+    def num(key, fmt):
+        v = res.get(key)
+        return "n/a" if v is None else format(v, fmt)
+
+    print(f"summary: {res['ticks']} ticks ({res['ticks'] * sim_dt:.1f} s simulated in {wall:.2f} s wall), "
+          f"collisions {res['collisions']}, MOC {num('moc_m', '.2f')} m, BOC {num('boc_m', '.2f')} m, "
+          f"time to goal {num('time_to_goal_s', '.1f')} s, active {num('active_share', '.2f')}, "
+          f"V2V bytes {res.get('v2v_bytes_bridge')} (bridge) / {res.get('v2v_bytes_ego')} (ego)")
+    print(f"results: {out / 'results.json'}")
+
+
+def run_in_process(args, scenario, mode: str, out: Path) -> int:
+    trial = scenario.draw(args.seed)
+    sim = Simulation(scenario, args.seed, agents=make_agents(scenario, trial, mode, args.seed), trial=trial)
     per_second = round(1.0 / scenario.sim.dt)
     ids = sim.world.ids
+    log = RunLog()
     if not args.quiet:
-        print(f"scenario {scenario.name}, seed {args.seed}: in-process lockstep world, every vehicle on the driver model")
+        print(f"scenario {scenario.name}, seed {args.seed}: in-process lockstep world, ego mode {mode}")
         print("   t[s]  " + "  ".join(f"{v:>16s}" for v in ids) + "   ego-iov gap[m]")
 
-    def report(s: Simulation, _controls):
+    def on_tick(s: Simulation, controls):
         w = s.world
+        decision = getattr(s.agents[s.ego], "last_decision", None)
+        log.tick(w.tick - 1, controls, decision if decision is not None and decision.tick == w.tick - 1 else None)
         if not args.quiet and w.tick % per_second == 0:
             cells = "  ".join(f"s={w.s[v]:6.1f} v={w.states[v].speed:4.1f}" for v in ids)
             gap = w.clearance(s.ego, s.iov) if s.iov else math.nan
             print(f"  {w.t:5.1f}  {cells}   {gap:6.1f}")
 
     wall = time.perf_counter()
-    result = sim.run(report)
+    result = sim.run(on_tick)
     wall = time.perf_counter() - wall
-    out = args.out or Path("runs") / f"{scenario.name}-{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    res = log.results(scenario=scenario.name, mode=mode, seed=args.seed, ticks=result.ticks,
+                      collisions=result.collisions, metrics=result.metrics, late=result.late,
+                      v2v_bytes_bridge=result.metrics["v2v_bytes"], v2v_bytes_ego=result.metrics["v2v_bytes"],
+                      extra={"engine": "in-process", "clock": "lockstep", "wall_s": round(wall, 3)})
     out.mkdir(parents=True, exist_ok=True)
-    summary = {**result.as_dict(), "engine": "in-process", "ego_agent": "driver_model", "wall_s": round(wall, 3)}
-    (out / "results.json").write_text(json.dumps(_finite_or_null(summary), indent=2) + "\n")
-    print(f"summary: {result.ticks} ticks ({result.ticks * scenario.sim.dt:.1f} s simulated in {wall:.2f} s wall), "
-          f"collisions {summary['collisions']}, MOC {summary['moc_m']:.2f} m, BOC {summary['boc_m']:.2f} m, "
-          f"time to goal {summary['time_to_goal_s']:.1f} s")
-    print(f"results: {out / 'results.json'}")
+    (out / "results.json").write_text(json.dumps(finite_or_null(res), indent=2) + "\n")
+    _print_summary(finite_or_null(res), scenario.sim.dt, wall, out)
     return 0
+
+
+def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
+    specs = local_services(scenario, scenario_arg=str(args.scenario), run_id=run_id, seed=args.seed, mode=mode,
+                           clock=args.clock, out=out, tick_timeout_s=args.tick_timeout_s)
+    if args.quiet:
+        next(s for s in specs if s.name == "world").argv.append("--quiet")
+    if not args.quiet:
+        print(f"cpod run: {len(specs)} services ({', '.join(s.name for s in specs)}), run {run_id}, ego mode {mode}, "
+              f"logs in {out / 'logs'}", flush=True)
+    results = out / "results.json"
+    results.unlink(missing_ok=True)
+    (out / "ego.json").unlink(missing_ok=True)
+    launcher = Launcher(specs, out / "logs")
+    wall = time.perf_counter()
+    launcher.start()
+    code, reason = launcher.wait(RUN_TIMEOUT_S)
+    wall = time.perf_counter() - wall
+    if code != 0:
+        print(f"cpod: error: {reason}", file=sys.stderr)
+        return code
+    try:
+        res = json.loads(results.read_text())
+    except (OSError, ValueError) as e:
+        print(f"cpod: error: the world wrote no results ({e})", file=sys.stderr)
+        return 1
+    _print_summary(res, scenario.sim.dt, wall, out)
+    return 0
+
+
+def cmd_run(args) -> int:
+    scenario = scenarios.load(args.scenario)
+    mode = args.mode or default_ego_mode()
+    run_id = args.run_id or f"{scenario.name}-{args.seed}-{mode}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
+    out = args.out or Path("runs") / run_id
+    try:
+        if args.in_process:
+            return run_in_process(args, scenario, mode, out)
+        make_agents(scenario, scenario.draw(args.seed), mode, args.seed)  # a mode that cannot run fails here, once
+        return run_distributed(args, scenario, mode, run_id, out)
+    except AgentUnavailable as e:
+        print(f"cpod: error: --mode: {e}", file=sys.stderr)
+        return 2
 
 
 def main(argv=None) -> int:

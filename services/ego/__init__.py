@@ -1,1 +1,1 @@
-"""The ego service (a Zenoh process): not built yet; see docs/architecture.md."""
+"""The ego vehicle's service: its agent, on-demand V2V subscriptions, and its own byte count (``python -m services.ego``)."""

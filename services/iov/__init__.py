@@ -1,1 +1,1 @@
-"""The iov service (a Zenoh process): not built yet; see docs/architecture.md."""
+"""The vehicle service: one process per obstacle vehicle, on its own SensorFrame (``python -m services.iov``)."""

@@ -1,1 +1,1 @@
-"""The v2v_bridge service (a Zenoh process): not built yet; see docs/architecture.md."""
+"""The V2V bridge service: the emulated radio link, on demand, with metered bytes (``python -m services.v2v_bridge``)."""

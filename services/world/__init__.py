@@ -1,1 +1,1 @@
-"""The world service (a Zenoh process): not built yet; see docs/architecture.md."""
+"""The world service: clock, kinematics, sensors, ground truth and metrics (``python -m services.world``)."""

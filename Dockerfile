@@ -1,0 +1,19 @@
+# One image for every cpod service; docker-compose.yml picks the service by its command.
+FROM python:3.11-slim
+
+ENV PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY cpod_common ./cpod_common
+COPY services ./services
+COPY benchmarks ./benchmarks
+COPY scenarios ./scenarios
+# editable, so that the scenarios/ folder next to the package stays where cpod_common looks for it
+RUN pip install -e .
+
+# results land here; mount ./runs over it
+VOLUME ["/app/runs"]
+CMD ["cpod", "scenarios"]

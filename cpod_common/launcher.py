@@ -1,0 +1,227 @@
+"""``cpod run``'s machinery: every service as its own child process on loopback, and the run's ``results.json``.
+
+The local layout is Zenoh peer to peer with no router: each service listens on a free loopback TCP port and
+connects to the ports of the services started before it, so every pair has its own link (peers do not
+forward for each other). Multicast scouting is off. Children are started with ``subprocess`` (never a fork
+after a Zenoh session opens), each in its own process group; SIGINT or SIGTERM to the launcher sends SIGTERM
+to every child, then SIGKILL to any still there after a grace period, so no child outlives the run.
+
+:class:`RunLog` builds ``results.json`` the same way for the world service and the in-process engine, so
+the two can be compared field by field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .messages import Control, Decision
+
+GRACE_S = 5.0  # after SIGTERM, how long a child may take before SIGKILL [s]
+AFTER_WORLD_S = 10.0  # after the world exits, how long the others may take to notice the end [s]
+LOCAL_ZENOH_CONFIG = {  # written to the run folder and given to every local service with --config
+    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+    # a service may start before the one it connects to: retry fast
+    "connect": {"timeout_ms": -1, "retry": {"period_init_ms": 20, "period_max_ms": 200, "period_increase_factor": 2}},
+}
+
+
+# ------------------------------------------------------------------------------------------ results.json
+def finite_or_null(d):
+    """JSON has no NaN: an undefined metric (say, no time to goal) is written as null."""
+    if isinstance(d, dict):
+        return {k: finite_or_null(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [finite_or_null(v) for v in d]
+    if isinstance(d, float) and not math.isfinite(d):
+        return None
+    return d
+
+
+def decision_dict(d: Decision) -> dict:
+    return finite_or_null(dataclasses.asdict(d))
+
+
+class RunLog:
+    """What both engines record per tick: the Decisions, and a digest of every Control applied."""
+
+    def __init__(self):
+        self._digest = hashlib.sha256()
+        self.decisions: list[dict] = []
+
+    def tick(self, k: int, controls: dict[str, Control | None], decision: Decision | None) -> None:
+        for vid in sorted(controls):
+            c = controls[vid]
+            self._digest.update(f"{k} {vid} {'held' if c is None else f'{c.acc!r} {c.steer!r}'}\n".encode())
+        if decision is not None:
+            self.decisions.append(decision_dict(decision))
+
+    @property
+    def controls_digest(self) -> str:
+        return self._digest.hexdigest()
+
+    def results(self, *, scenario: str, mode: str | None, seed: int, ticks: int, collisions: list, metrics: dict,
+                late: list, v2v_bytes_bridge: int | None, v2v_bytes_ego: int | None, extra: dict) -> dict:
+        m = dict(metrics)
+        m.pop("collisions", None)
+        return {"scenario": scenario, "mode": mode, "seed": seed, "ticks": ticks, "collisions": len(collisions),
+                "collision_pairs": [list(c) for c in collisions], **m,
+                "v2v_bytes_bridge": v2v_bytes_bridge, "v2v_bytes_ego": v2v_bytes_ego,
+                "late": [list(x) for x in late], "controls_digest": self.controls_digest,
+                "decisions": self.decisions, **extra}
+
+
+# ------------------------------------------------------------------------------------------ processes
+def free_ports(n: int) -> list[int]:
+    """n distinct free TCP ports on loopback (bound together, then released)."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket()
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+@dataclass
+class ServiceSpec:
+    name: str  # world, v2v_bridge, ego, iov-<vid>
+    argv: list[str]
+    inherit_stdout: bool = False  # the world's line per simulated second goes to the user
+
+
+def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode: str, clock: str, out: Path,
+                   tick_timeout_s: float, python: str = sys.executable, extra: dict[str, list[str]] | None = None
+                   ) -> list[ServiceSpec]:
+    """The command lines of every service of one local run, peer to peer on loopback."""
+    out.mkdir(parents=True, exist_ok=True)
+    config = out / "zenoh-local.json5"
+    config.write_text(json.dumps(LOCAL_ZENOH_CONFIG, indent=2) + "\n")
+    obstacles = [v.id for v in scenario.vehicles if v.id != scenario.ego.id]
+    names = ["world", "v2v_bridge", "ego"] + [f"iov-{vid}" for vid in obstacles]
+    ports = free_ports(len(names))
+    common = ["--run-id", run_id, "--scenario", scenario_arg, "--seed", str(seed), "--clock", clock,
+              "--tick-timeout-s", repr(tick_timeout_s), "--mode", "peer", "--config", str(config)]
+    specs = []
+    for i, name in enumerate(names):
+        net = ["--listen", f"tcp/127.0.0.1:{ports[i]}"]
+        if i:
+            net += ["--connect", *(f"tcp/127.0.0.1:{p}" for p in ports[:i])]
+        if name == "world":
+            argv = [python, "-m", "services.world", "--out", str(out)]
+        elif name == "v2v_bridge":
+            argv = [python, "-m", "services.v2v_bridge"]
+        elif name == "ego":
+            argv = [python, "-m", "services.ego", "--ego-mode", mode, "--out", str(out)]
+        else:
+            argv = [python, "-m", "services.iov", "--vehicle", name[4:], "--out", str(out)]
+        specs.append(ServiceSpec(name, argv + common + net + list((extra or {}).get(name, [])), name == "world"))
+    return specs
+
+
+class Launcher:
+    """Start services, wait for the world to finish, stop everything on a signal or a failure."""
+
+    def __init__(self, specs: list[ServiceSpec], log_dir: Path, env: dict | None = None):
+        self.specs, self.log_dir = specs, log_dir
+        self.env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs = []
+        self.signalled: int | None = None
+
+    def _on_signal(self, sig, _frm):
+        self.signalled = sig
+
+    def start(self) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        root = str(Path(__file__).resolve().parent.parent)
+        self.env["PYTHONPATH"] = root + os.pathsep + self.env.get("PYTHONPATH", "")
+        for spec in self.specs:
+            err = open(self.log_dir / f"{spec.name}.log", "wb")
+            self._logs.append(err)
+            self.procs[spec.name] = subprocess.Popen(
+                spec.argv, stdout=None if spec.inherit_stdout else err, stderr=err, stdin=subprocess.DEVNULL,
+                env=self.env, start_new_session=True)
+        (self.log_dir / "pids.txt").write_text("".join(f"{n} {p.pid}\n" for n, p in self.procs.items()))
+
+    def log_tail(self, name: str, lines: int = 5) -> str:
+        try:
+            text = (self.log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+    def wait(self, timeout_s: float | None = None) -> tuple[int, str | None]:
+        """Until the world exits (then the others), a child fails, a signal, or the timeout.
+
+        Returns (exit code of the run, the reason when it is not 0)."""
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            deadline = None if timeout_s is None else time.monotonic() + timeout_s
+            world = self.procs["world"]
+            while True:
+                if self.signalled is not None:
+                    self.stop()
+                    return 128 + self.signalled, f"stopped by signal {signal.Signals(self.signalled).name}"
+                code = world.poll()
+                if code is not None:
+                    others_deadline = time.monotonic() + AFTER_WORLD_S
+                    while any(p.poll() is None for p in self.procs.values()) and time.monotonic() < others_deadline:
+                        if self.signalled is not None:
+                            break
+                        time.sleep(0.02)
+                    self.stop()
+                    if code != 0:
+                        return code, f"world exited with {code}: {self.log_tail('world')}"
+                    bad = {n: p.returncode for n, p in self.procs.items() if p.returncode not in (0, None)}
+                    bad = {n: c for n, c in bad.items() if c != -signal.SIGTERM}
+                    if bad:
+                        n = next(iter(bad))
+                        return 1, f"{n} exited with {bad[n]}: {self.log_tail(n)}"
+                    return 0, None
+                for name, p in self.procs.items():
+                    if name != "world" and p.poll() is not None and p.returncode != 0:
+                        self.stop()
+                        return 1, f"{name} exited with {p.returncode}: {self.log_tail(name)}"
+                if deadline is not None and time.monotonic() > deadline:
+                    self.stop()
+                    return 1, f"timed out after {timeout_s:g} s"
+                time.sleep(0.02)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    def stop(self) -> None:
+        """SIGTERM every child still running, then SIGKILL after the grace period; reap them all."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + GRACE_S
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait()
+        for f in self._logs:
+            f.close()
+        self._logs.clear()

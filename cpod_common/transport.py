@@ -1,0 +1,277 @@
+"""The Zenoh side of every cpod service: shared flags, the ``zenoh.Config``, and a few session helpers.
+
+This is the one module of ``cpod_common`` that knows Zenoh. Every service takes the same transport flags,
+each with an environment variable for containers (a flag beats its variable, a variable beats the default):
+
+    --mode {peer,client,router}  CPOD_MODE      Zenoh mode (not the ego's decision mode: see --ego-mode)
+    --connect ENDPOINT...        CPOD_CONNECT   comma-separated, e.g. tcp/router:7447
+    --listen ENDPOINT...         CPOD_LISTEN    comma-separated, e.g. tcp/127.0.0.1:7448
+    --config FILE                CPOD_CONFIG    a Zenoh JSON5 config file; the flags above override it
+    --multicast-scouting         CPOD_MULTICAST_SCOUTING=1   off by default (explicit endpoints)
+    --run-id ID                  CPOD_RUN_ID    the key namespace cpod/<run_id>
+    --scenario NAME|PATH         CPOD_SCENARIO
+    --seed N                     CPOD_SEED
+
+Whatever the file says, shared memory is off (honest byte counts) and the link lease is 1 s, so a killed or
+frozen peer is noticed fast. A bad flag or variable ends the process with one line naming it (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import re
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Iterable
+
+from .keys import validate_run_id
+
+ZENOH_MODES = ("peer", "client", "router")
+LEASE_MS = 1000  # transport/link/tx/lease: a silent peer is dropped after this long [ms]
+ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9-]*/[^\s,]+$")
+BRIDGE_ID = "v2v_bridge"  # the bridge's liveliness id, and the dst of its per-source uplink reports
+CLOCKS = ("lockstep", "realtime")
+EXIT_USAGE = 2  # bad flags, bad scenario
+EXIT_STARTUP = 3  # the run could not start (peers missing after the startup timeout)
+
+
+class UsageError(ValueError):
+    """A bad flag or environment variable; the message names it."""
+
+
+def _env(name: str) -> str | None:
+    v = os.environ.get(name)
+    return v if v not in (None, "") else None
+
+
+def _endpoints(text: str, where: str) -> list[str]:
+    out = [e.strip() for e in text.split(",") if e.strip()]
+    for e in out:
+        if not ENDPOINT_RE.match(e):
+            raise UsageError(f"{where}: invalid endpoint {e!r} (expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447)")
+    return out
+
+
+def _nonneg_int(text: str, where: str) -> int:
+    try:
+        v = int(text)
+    except (TypeError, ValueError):
+        raise UsageError(f"{where}: expected a non-negative integer, got {text!r}") from None
+    if v < 0:
+        raise UsageError(f"{where}: expected a non-negative integer, got {v}")
+    return v
+
+
+def _pos_float(text: str, where: str) -> float:
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise UsageError(f"{where}: expected a positive number, got {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise UsageError(f"{where}: expected a positive finite number, got {text!r}")
+    return v
+
+
+class ServiceParser(argparse.ArgumentParser):
+    """argparse that exits 2 with one line naming the bad flag."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def add_transport_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("transport (each flag also reads a CPOD_* environment variable)")
+    g.add_argument("--mode", default=None, help="Zenoh mode: peer, client or router [CPOD_MODE, default peer]")
+    g.add_argument("--connect", nargs="+", default=None, metavar="ENDPOINT", help="endpoints to connect to [CPOD_CONNECT]")
+    g.add_argument("--listen", nargs="+", default=None, metavar="ENDPOINT", help="endpoints to listen on [CPOD_LISTEN]")
+    g.add_argument("--config", default=None, metavar="FILE", help="a Zenoh JSON5 config file [CPOD_CONFIG]")
+    g.add_argument("--multicast-scouting", action="store_true", default=None,
+                   help="turn multicast scouting on [CPOD_MULTICAST_SCOUTING=1]")
+    r = p.add_argument_group("run")
+    r.add_argument("--run-id", default=None, help="run id: keys live under cpod/<run_id> [CPOD_RUN_ID, default 'default']")
+    r.add_argument("--scenario", default=None, help="scenario name or TOML path [CPOD_SCENARIO, default t_junction]")
+    r.add_argument("--seed", default=None, help="trial seed [CPOD_SEED, default 0]")
+
+
+def add_clock_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--clock", default=None, help="lockstep or realtime [CPOD_CLOCK, default lockstep]")
+    p.add_argument("--tick-timeout-s", default=None,
+                   help="lockstep: how long a tick waits for a message before holding [CPOD_TICK_TIMEOUT_S, default 5]")
+
+
+def resolve(args: argparse.Namespace) -> argparse.Namespace:
+    """Fill unset flags from CPOD_* variables and defaults, and validate them all (raises UsageError)."""
+    def pick(attr, env, default):
+        v = getattr(args, attr, None)
+        if v is not None:
+            return v, "--" + attr.replace("_", "-")
+        e = _env(env)
+        return (e, env) if e is not None else (default, "--" + attr.replace("_", "-"))
+
+    mode, where = pick("mode", "CPOD_MODE", "peer")
+    if mode not in ZENOH_MODES:
+        raise UsageError(f"{where}: invalid Zenoh mode {mode!r} (choose from {', '.join(ZENOH_MODES)})")
+    args.mode = mode
+    for attr, env in (("connect", "CPOD_CONNECT"), ("listen", "CPOD_LISTEN")):
+        v = getattr(args, attr)
+        if v is not None:
+            setattr(args, attr, [e for item in v for e in _endpoints(item, "--" + attr)])
+        else:
+            e = _env(env)
+            setattr(args, attr, _endpoints(e, env) if e else [])
+    cfg, where = pick("config", "CPOD_CONFIG", None)
+    if cfg is not None and not Path(cfg).is_file():
+        raise UsageError(f"{where}: no such Zenoh config file {cfg!r}")
+    args.config = cfg
+    if args.multicast_scouting is None:
+        args.multicast_scouting = _env("CPOD_MULTICAST_SCOUTING") in ("1", "true", "yes", "on")
+    run_id, where = pick("run_id", "CPOD_RUN_ID", "default")
+    try:
+        args.run_id = validate_run_id(run_id)
+    except ValueError:
+        raise UsageError(f"{where}: invalid run id {run_id!r} (1..64 characters of [A-Za-z0-9_.-])") from None
+    args.scenario, _ = pick("scenario", "CPOD_SCENARIO", "t_junction")
+    seed, where = pick("seed", "CPOD_SEED", "0")
+    args.seed = _nonneg_int(seed, where)
+    if hasattr(args, "clock"):
+        clock, where = pick("clock", "CPOD_CLOCK", "lockstep")
+        if clock not in CLOCKS:
+            raise UsageError(f"{where}: invalid clock {clock!r} (choose from {', '.join(CLOCKS)})")
+        args.clock = clock
+        tt, where = pick("tick_timeout_s", "CPOD_TICK_TIMEOUT_S", "5")
+        args.tick_timeout_s = _pos_float(tt, where)
+    return args
+
+
+def zenoh_config(args: argparse.Namespace):
+    """The ``zenoh.Config`` of resolved transport flags (raises UsageError naming the flag on a bad value)."""
+    import zenoh
+
+    if args.config:
+        try:
+            conf = zenoh.Config.from_file(args.config)
+        except Exception as e:  # zenoh.ZError: the file's own syntax or schema
+            raise UsageError(f"--config: cannot read Zenoh config {args.config!r}: {str(e).splitlines()[0][:200]}") from None
+    else:
+        conf = zenoh.Config()
+
+    def put(key, value, flag):
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except Exception as e:
+            raise UsageError(f"{flag}: rejected by Zenoh: {str(e).splitlines()[0][:200]}") from None
+
+    put("mode", args.mode, "--mode")
+    if args.connect:
+        put("connect/endpoints", args.connect, "--connect")
+    if args.listen:
+        put("listen/endpoints", args.listen, "--listen")
+    put("scouting/multicast/enabled", bool(args.multicast_scouting), "--multicast-scouting")
+    put("transport/shared_memory/enabled", False, "--config")
+    put("transport/link/tx/lease", LEASE_MS, "--config")
+    return conf
+
+
+def open_session(args: argparse.Namespace):
+    import zenoh
+
+    return zenoh.open(zenoh_config(args))
+
+
+def close_session(session) -> None:
+    """``close`` can time out while a peer is frozen; a service is ending anyway."""
+    try:
+        session.close()
+    except Exception:
+        pass
+
+
+def parse_or_exit(parser: argparse.ArgumentParser, argv=None) -> argparse.Namespace:
+    args = parser.parse_args(argv)
+    try:
+        return resolve(args)
+    except UsageError as e:
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        sys.exit(EXIT_USAGE)
+
+
+# --------------------------------------------------------------------------------------------- event loop
+class Inbox:
+    """One FIFO of events from every Zenoh callback of a service, drained by its main thread.
+
+    Callbacks only append, so the service's logic runs on one thread, in arrival order: the samples (and the
+    declarations) of one peer arrive in the order that peer sent them, whatever their keys.
+    """
+
+    STOP = ("stop", None)
+
+    def __init__(self):
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+
+    def put(self, kind: str, value=None) -> None:
+        self.q.put((kind, value))
+
+    def handler(self, kind: str, wrap: Callable | None = None):
+        """A Zenoh callback that queues ``(kind, sample)``, or ``(kind, wrap(sample))``.
+
+        It runs directly on Zenoh's receiving thread (``indirect=False``). Zenoh-python's default runs each
+        subscriber's callbacks on a thread of their own, which reorders the samples of different keys even
+        when one peer sent them in order (seen here: 69 of 3000 pairs); the tick protocol relies on that order.
+        """
+        import zenoh
+
+        q = self.q
+        if wrap is None:
+            return zenoh.handlers.Callback(lambda sample: q.put((kind, sample)), indirect=False)
+        return zenoh.handlers.Callback(lambda sample: q.put((kind, wrap(sample))), indirect=False)
+
+    def get(self, timeout: float | None):
+        try:
+            return self.q.get(timeout=timeout) if timeout is None or timeout > 0 else self.q.get_nowait()
+        except queue.Empty:
+            return None
+
+    def stop(self) -> None:
+        self.q.put(self.STOP)
+
+
+def install_stop_signals(inbox: Inbox) -> threading.Event:
+    """SIGTERM and SIGINT queue a stop; the service then shuts down cleanly and exits 0."""
+    stopping = threading.Event()
+
+    def on_signal(_sig, _frm):
+        stopping.set()
+        inbox.stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    return stopping
+
+
+def payload(sample) -> bytes:
+    return sample.payload.to_bytes()
+
+
+def is_put(sample) -> bool:
+    import zenoh
+
+    return sample.kind == zenoh.SampleKind.PUT
+
+
+def log(service: str, text: str) -> None:
+    print(f"[{service}] {text}", file=sys.stderr, flush=True)
+
+
+def monotonic() -> float:
+    """A clock shared by every process of one host (CLOCK_MONOTONIC) [s]: latency probes compare it across processes."""
+    return time.clock_gettime(time.CLOCK_MONOTONIC)
+
+
+def missing_text(missing: Iterable[tuple[str, str]]) -> str:
+    return ", ".join(f"{s}/{v}" for s, v in sorted(missing))

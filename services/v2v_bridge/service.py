@@ -1,0 +1,248 @@
+"""The V2V bridge service (``cpod-v2v-bridge``): the emulated radio between vehicles, on demand and metered.
+
+For every connected source ``src`` and every other vehicle ``dst`` it holds an rx publisher on
+``v2v/rx/<dst>/<src>``. A link is *open* while that publisher is matched (the receiver subscribes); the bridge
+subscribes to ``v2v/tx/<src>`` only while one of ``src``'s links is open, so an unwanted map is never even
+encoded at the source. Per tick k, in two phases (docs/services.md, "Lockstep and V2V timing"):
+
+- **settle k** (once every vehicle's Control k-1 has arrived here; or the world's Tick k has, plus the wait
+  of one tick timeout, when the world went on without a vehicle): read the
+  matching status of every rx publisher, (un)declare the tx subscriptions, then put one uplink report
+  ``LinkStats(src, "v2v_bridge", k)`` per connected source. A source handles its frame k only after its
+  report, by which time it has seen the bridge's tx declaration (same link, sent earlier).
+- **deliver k** (once the truth k and the map k of every subscribed source are here): apply the link model
+  (:mod:`cpod_common.link_model`; range from the world's truth, see below), put the delivered maps on rx, then
+  put ``LinkStats(src, dst, k)`` for each open link: the receiver acts once it holds these reports.
+
+Range uses the true positions of the tick (``world/truth``), exactly as the in-process Simulation does; the
+bridge stands for the radio channel, which is part of the environment. No vehicle reads the truth.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from cpod_common import scenarios
+from cpod_common.keys import Keys
+from cpod_common.link_model import Link, link_rng
+from cpod_common.messages import Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode
+from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
+                                   close_session, install_stop_signals, is_put, log, monotonic, open_session,
+                                   parse_or_exit, payload)
+
+SERVICE = "v2v_bridge"
+REALTIME_WAIT_SHARE = 0.3  # realtime: wait at most this share of a tick for late maps [dt]
+VEHICLE_SERVICES = ("ego", "iov")
+
+
+class Bridge:
+    def __init__(self, args, session, scenario):
+        self.args, self.session, self.scenario = args, session, scenario
+        self.keys = keys = Keys(args.run_id)
+        self.ids = [v.id for v in scenario.vehicles]
+        self.sources = [v.id for v in scenario.vehicles if v.connected]
+        dt = scenario.sim.dt
+        self.wait_s = args.tick_timeout_s if args.clock == "lockstep" else REALTIME_WAIT_SHARE * dt
+        self.inbox = Inbox()
+        self.stopping = install_stop_signals(self.inbox)
+        index = {v: i for i, v in enumerate(self.ids)}
+        self.links = {(s, d): Link(scenario.link, dt, link_rng(args.seed, index[s], index[d]))
+                      for s in self.sources for d in self.ids if d != s}
+        # state
+        self.alive: set[str] = set()
+        self.settled = -1  # the newest tick whose link state is settled
+        self.delivered = -1
+        self.open: set[tuple[str, str]] = set()  # (src, dst) links open for the settled tick
+        self.expect: set[str] = set()  # sources whose map of the settled tick is awaited
+        self.truth: dict[int, dict[str, tuple[float, float]]] = {}
+        self.truth_at: dict[int, float] = {}  # when the truth of a tick arrived [monotonic s]
+        self.maps: dict[tuple[str, int], bytes] = {}
+        self.controls: dict[int, set[str]] = {}
+        self.world_tick = -1
+        self.tick_at: dict[int, float] = {}  # when the world's Tick of a tick arrived [monotonic s]
+        self.done_tick: int | None = None
+        self.uplink = {s: [0, 0, 0] for s in self.sources}  # bytes total, bytes this tick, messages
+        self.unexpected = 0  # maps for a tick already delivered
+        self.bad_messages = 0
+        # wiring
+        self.stats_pub = session.declare_publisher(keys.v2v_stats())
+        self.rx_pubs = {(s, d): session.declare_publisher(keys.v2v_rx(d, s)) for (s, d) in self.links}
+        self.tx_subs: dict[str, object] = {}
+        self.subs = [session.declare_subscriber(keys.truth(), self.inbox.handler("truth")),
+                     session.declare_subscriber(keys.tick(), self.inbox.handler("tick")),
+                     session.declare_subscriber(keys.control_all(), self.inbox.handler("control")),
+                     session.liveliness().declare_subscriber(keys.alive_all(), self.inbox.handler("alive"),
+                                                             history=True)]
+        self.token = None  # declared once every vehicle is seen and tick 0 is settled
+
+    # ------------------------------------------------------------------ events
+    def handle(self, ev) -> None:
+        kind, value = ev
+        if kind == "stop":
+            return
+        try:
+            if kind == "map":
+                src, data = value
+                k = self._seq(data)
+                if k <= self.delivered:  # too late for its tick (realtime, or a source past its timeout)
+                    self.unexpected += 1
+                self.maps[(src, k)] = data
+                up = self.uplink[src]
+                up[0] += len(data)
+                up[1] += len(data)
+                up[2] += 1
+            elif kind == "truth":
+                gt = decode_as(payload(value), GroundTruth)
+                self.truth[gt.tick] = {v.id: (v.x, v.y) for v in gt.vehicles}
+                self.truth_at[gt.tick] = monotonic()
+            elif kind == "control":
+                c = decode_as(payload(value), Control)
+                self.controls.setdefault(c.tick, set()).add(c.vehicle)
+            elif kind == "tick":
+                t = decode_as(payload(value), Tick)
+                self.world_tick = max(self.world_tick, t.tick)
+                self.tick_at.setdefault(t.tick, monotonic())
+                if t.done:
+                    self.done_tick = t.tick
+            elif kind == "alive":
+                service, vid = self.keys.parse_alive(value.key_expr)
+                if service in VEHICLE_SERVICES:
+                    (self.alive.add if is_put(value) else self.alive.discard)(vid)
+        except (MessageError, ValueError) as e:
+            self.bad_messages += 1
+            log(SERVICE, f"ignored a bad {kind} message: {e}")
+
+    @staticmethod
+    def _seq(data: bytes) -> int:
+        from cpod_common.messages import SensingMap
+
+        return decode_as(data, SensingMap).seq
+
+    # ------------------------------------------------------------------ phases
+    def settle_ready(self, k: int) -> bool:
+        if k == 0:
+            return set(self.ids) <= self.alive or self.done_tick is not None
+        if set(self.ids) <= self.controls.get(k - 1, set()) or self.done_tick is not None:
+            return True
+        # the world moved on without a vehicle: its Control may still be on the way here, so wait a little
+        return k in self.tick_at and monotonic() - self.tick_at[k] >= self.wait_s
+
+    def settle(self, k: int) -> None:
+        """Fix the link state for tick k from the rx matching status; report per source."""
+        now_open = {link for link, pub in self.rx_pubs.items() if pub.matching_status.matching}
+        for link in sorted(self.open - now_open):
+            self.links[link].close()
+        self.open = now_open
+        need = {s for s, _ in now_open}
+        for src in sorted(set(self.tx_subs) - need):
+            self.tx_subs.pop(src).undeclare()
+        for src in sorted(need - set(self.tx_subs)):
+            self.tx_subs[src] = self.session.declare_subscriber(
+                self.keys.v2v_tx(src), self.inbox.handler("map", lambda s, src=src: (src, payload(s))))
+        self.expect = need
+        for src in self.sources:  # after the declarations: a source that gets this has seen them
+            up = self.uplink[src]
+            self.stats_pub.put(encode(LinkStats(src, BRIDGE_ID, k, up[0], up[1], up[2], 0)))
+            up[1] = 0
+        self.controls.pop(k - 1, None)
+        for t in [t for t in self.tick_at if t < k]:
+            del self.tick_at[t]
+        self.settled = k
+
+    def deliver_ready(self, k: int) -> bool:
+        if k not in self.truth:
+            return False
+        if all((s, k) in self.maps for s in self.expect):
+            return True
+        return monotonic() - self.truth_at[k] >= self.wait_s
+
+    def deliver(self, k: int) -> None:
+        pos = self.truth[k]
+        missing = [s for s in sorted(self.expect) if (s, k) not in self.maps]
+        if missing:
+            log(SERVICE, f"tick {k}: no map from {', '.join(missing)} in time")
+        for src, dst in sorted(self.open):
+            link = self.links[(src, dst)]
+            data = self.maps.get((src, k))
+            if data is not None and src in pos and dst in pos:
+                (xs, ys), (xd, yd) = pos[src], pos[dst]
+                link.offer(k, data, math.hypot(xs - xd, ys - yd))
+            pub = self.rx_pubs[(src, dst)]
+            for item in link.deliver(k):
+                pub.put(item)
+            self.stats_pub.put(encode(LinkStats(src, dst, k, link.bytes_total, link.bytes_tick, link.messages,
+                                                link.dropped)))
+        for key in [key for key in self.maps if key[1] <= k]:
+            del self.maps[key]
+        for t in [t for t in self.truth if t <= k]:
+            del self.truth[t], self.truth_at[t]
+        self.delivered = k
+
+    def progress(self) -> bool:
+        """Run every phase that is ready; True when the run is over."""
+        while True:
+            if self.settled > self.delivered:
+                k = self.settled
+                if self.done_tick is not None and k >= self.done_tick:
+                    return True
+                if self.deliver_ready(k):
+                    self.deliver(k)
+                    continue
+            elif self.settle_ready(self.settled + 1):
+                self.settle(self.settled + 1)
+                if self.token is None:
+                    self.token = self.session.liveliness().declare_token(self.keys.alive(SERVICE, BRIDGE_ID))
+                continue
+            return False
+
+    def next_timeout(self) -> float | None:
+        k = self.settled
+        if self.settled > self.delivered:
+            since = self.truth_at.get(k)
+        else:
+            since = self.tick_at.get(k + 1)
+        return None if since is None else max(0.0, since + self.wait_s - monotonic()) + 1e-3
+
+    def run(self) -> int:
+        while not self.stopping.is_set():
+            ev = self.inbox.get(self.next_timeout())
+            if ev is not None:
+                self.handle(ev)
+            if self.progress():
+                return 0
+        return 0
+
+    def close(self) -> None:
+        for sub in list(self.tx_subs.values()) + self.subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        close_session(self.session)
+
+
+def build_parser():
+    p = ServiceParser(prog="cpod-v2v-bridge", description="The V2V radio link: range, loss, delay and bandwidth "
+                                                          "from the scenario; forwards on demand; meters bytes.")
+    add_transport_args(p)
+    add_clock_args(p)
+    return p
+
+
+def main(argv=None) -> int:
+    # config
+    args = parse_or_exit(build_parser(), argv)
+    try:
+        scenario = scenarios.load(args.scenario)
+    except scenarios.ScenarioError as e:
+        print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
+        return 2
+    # session, wiring
+    session = open_session(args)
+    bridge = Bridge(args, session, scenario)
+    # loop, shutdown
+    try:
+        return bridge.run()
+    finally:
+        bridge.close()

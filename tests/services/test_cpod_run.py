@@ -1,0 +1,61 @@
+"""`cpod run`: every service its own process, peer to peer on loopback, to the end of the run."""
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from .support import PY, ROOT, RUN_MODES, env, run_id
+
+RESULT_KEYS = ("scenario", "mode", "seed", "ticks", "collisions", "boc_m", "moc_m", "time_to_goal_s", "active_share",
+               "v2v_bytes_bridge", "v2v_bytes_ego", "decisions", "late")
+
+
+@pytest.mark.parametrize("mode", RUN_MODES)
+@pytest.mark.parametrize("scenario", ["t_junction", "single_lane"])
+def test_a_lockstep_run_completes(runs, scenario, mode):
+    res, ego = runs.get(scenario, mode)
+    for key in RESULT_KEYS:
+        assert key in res
+    assert res["scenario"] == scenario and res["mode"] == mode and res["seed"] == 1
+    assert res["engine"] == "distributed" and res["clock"] == "lockstep"
+    assert res["ticks"] > 50 and res["late"] == [] and not res["interrupted"]
+    assert res["v2v_bytes_bridge"] == res["v2v_bytes_ego"] == ego["v2v_bytes"]
+    assert (len(res["decisions"]) > 0) == (mode != "driver")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_every_child(sig, tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--clock", "realtime", "--mode", "driver",
+                             "--out", str(out), "--run-id", run_id("sig")],
+                            cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # the world's first line per simulated second: the run is going
+            line = proc.stdout.readline()
+            if line.strip()[:3] == "1.0":
+                break
+        else:
+            raise AssertionError("the run did not start")
+        pids = [int(l.split()[1]) for l in (out / "logs" / "pids.txt").read_text().splitlines()]
+        t = time.monotonic()
+        proc.send_signal(sig)
+        code = proc.wait(15)
+        took = time.monotonic() - t
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 128 + sig and took < 8
+    assert len(pids) == 5 and not any(_alive(p) for p in pids)
+    assert "stopped by signal" in proc.stderr.read()
