@@ -23,7 +23,8 @@ Choices (documented here once):
 * **Anticipation.** The "reaction" compared with the road context is the speed the vehicle is heading for,
   ``v + τ·a`` (``τ = anticipation_s``; ``a`` from its last two consecutive observations, clipped), not only
   its speed now. A car braking hard at 8 m/s on a 10 m/s road is about to be slow, and a driver would
-  read it so; with ``τ = 0`` this is the paper's plain speed deviation.
+  read it so. The default ``τ = 0`` is the paper's plain speed deviation, so that the comparison of the
+  modes reproduces the paper's method; ``τ > 0`` is an extension to study.
 * **Numerics.** Log-space update, then a floor (``min_prob``) and renormalisation: never NaN, never all zero.
   An observation that is not finite, or off every lane, counts as unseen.
 
@@ -57,7 +58,7 @@ class BeliefConfig:
     prior: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)  # in Intention order
     min_prob: float = 1e-6  # floor of every belief entry [-]
     use_sensor_variance: bool = True  # add the map's speed variance to Σ²
-    anticipation_s: float = 1.0  # τ of the anticipated speed v + τ·a; 0 gives the paper's plain speed [s]
+    anticipation_s: float = 0.0  # τ of the anticipated speed v + τ·a; 0 is the paper's plain speed [s]
     update_period_s: float = 0.5  # time between updates, to turn speed changes into accelerations [s]
     max_accel_estimate: float = 4.0  # |a| clip on the estimated acceleration [m/s²]
 

@@ -1,0 +1,119 @@
+"""The ego's decision making in the in-process world (fixed seeds, a trial-count budget): paper §V behaviour."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cpod_common import scenarios
+from cpod_common.ego_agent import EgoAgent
+from cpod_common.intention import Intention
+from cpod_common.road_context import RoadContext
+from cpod_common.simulation import Simulation, default_agents
+
+STEADY = """
+name = "steady_following"
+[sim]
+max_time_s = 15.0
+[[lanes]]
+id = "road"
+points = [[0.0, 0.0], [400.0, 0.0]]
+speed_limit_mps = 10.0
+[[routes]]
+id = "road"
+lanes = ["road"]
+[[vehicles]]
+id = "ego"
+role = "ego"
+route = "road"
+connected = true
+start = { s_m = 20.0 }
+speed_mps = 9.0
+[[vehicles]]
+id = "iov"
+role = "iov"
+route = "road"
+connected = true
+start = { ahead_of = "ego", gap_m = 20.0 }
+speed_mps = 9.5
+intention = { NORMAL = 1.0 }
+"""
+
+
+def run(scenario, seed, mode, ctx=None):
+    trial = scenario.draw(seed)
+    agents = default_agents(scenario, trial)
+    agents["ego"] = EgoAgent(scenario, trial.vehicles["ego"], mode=mode, seed=seed, road_context=ctx)
+    return Simulation(scenario, seed, agents=agents, trial=trial).run()
+
+
+@pytest.fixture(scope="module")
+def tj_ctx(t_junction, tmp_path_factory):
+    return RoadContext.build(t_junction, cache_dir=tmp_path_factory.mktemp("ctx"))
+
+
+@pytest.fixture(scope="module")
+def tj_runs(t_junction, tj_ctx):
+    return {mode: run(t_junction, 0, mode, tj_ctx) for mode in ("cpod", "cpwo")}
+
+
+def test_t_junction_cpod_activates_after_the_iov_slows_and_brakes_earlier_than_cpwo(tj_runs):
+    cpod, cpwo = tj_runs["cpod"], tj_runs["cpwo"]
+    assert cpod.collisions == [] and cpwo.collisions == []
+    decisions = cpod.decisions
+    first = next(i for i, d in enumerate(decisions) if d.a_cpod == "ACTIVE")
+    normal = [d.beliefs["iov"][Intention.NORMAL] for d in decisions]
+    assert first > 0 and decisions[0].a_cpod == "DEACTIVE"
+    assert normal[first] < normal[0]  # ACTIVE came once the IOV's NORMAL belief had dropped
+    # through the IOV's map the hidden vehicle enters the ego's beliefs only once ACTIVE
+    assert all("hidden" not in d.beliefs for d in decisions[:first + 1])
+    assert any("hidden" in d.beliefs for d in decisions[first + 1:])
+    assert cpod.metrics["boc_m"] > cpwo.metrics["boc_m"]
+    assert 0.0 < cpod.metrics["active_share"] < 1.0 and cpod.metrics["v2v_bytes"] > 0
+    assert cpwo.metrics["v2v_bytes"] == 0 and all(d.a_cpod == "DEACTIVE" for d in cpwo.decisions)
+
+
+def test_single_lane_sudden_stop_cpod_activates_and_stops_without_collision(single_lane):
+    result = run(single_lane, 0, "cpod")
+    assert result.collisions == []
+    assert any(d.a_cpod == "ACTIVE" for d in result.decisions)
+    assert result.trajectory[-1]["ego"][2] < 0.1  # stopped behind the stopped IOV
+    assert result.metrics["moc_m"] > 0.5
+
+
+def test_steady_following_stays_deactive(tmp_path):
+    path = tmp_path / "steady_following.toml"
+    path.write_text(STEADY)
+    result = run(scenarios.load(path), 0, "cpod")
+    share = np.mean([d.a_cpod == "DEACTIVE" for d in result.decisions])
+    assert result.collisions == [] and share >= 0.8, share
+
+
+def short(scenario, seconds):
+    return dataclasses.replace(scenario, sim=dataclasses.replace(scenario.sim, max_time=seconds))
+
+
+def test_same_seed_and_trial_budget_give_identical_decisions(t_junction, tj_ctx):
+    sc = short(t_junction, 3.0)
+    a, b = run(sc, 5, "cpod", tj_ctx), run(sc, 5, "cpod", tj_ctx)
+    strip = lambda ds: [dataclasses.replace(d, planner=dataclasses.replace(d.planner, time_s=0.0)) for d in ds]
+    assert strip(a.decisions) == strip(b.decisions) and a.trajectory == b.trajectory
+    c = run(sc, 6, "cpod", tj_ctx)
+    assert c.trajectory != a.trajectory
+
+
+def test_cpw_is_always_active_and_the_rule_follows_the_iov(t_junction, tj_ctx):
+    sc = short(t_junction, 4.0)
+    cpw = run(sc, 0, "cpw", tj_ctx)
+    assert all(d.a_cpod == "ACTIVE" for d in cpw.decisions)
+    rule = run(sc, 0, "rule", tj_ctx)
+    normal = [d.beliefs["iov"][Intention.NORMAL] for d in rule.decisions]
+    for d, n in zip(rule.decisions, normal):
+        if n < 0.5:
+            assert d.a_cpod == "ACTIVE"
+    assert rule.decisions[0].a_cpod == "DEACTIVE"  # NORMAL-looking and not yet seen slowing
+
+
+def test_bad_mode_is_refused(t_junction, tj_ctx):
+    with pytest.raises(ValueError, match="unknown mode 'sometimes'"):
+        EgoAgent(t_junction, t_junction.draw(0).vehicles["ego"], mode="sometimes", road_context=tj_ctx)
