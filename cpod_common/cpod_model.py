@@ -248,6 +248,10 @@ class CpodModel(BatchPOMDP):
         self._half_lengths = 0.5 * (self.lengths[None, :, None] + self.lengths[None, None, :])
         self._not_self = ~np.eye(self.m + 1, dtype=bool)[None]
         self._pairs = None
+        present = {ctx.ego_route} | {r for v in ctx.vehicles for r in v.routes}
+        # only zones between routes that some modelled vehicle can be on matter to this decision
+        self._zones = [(p, q, z) for (p, q), z in tables.zones.items() if p in present and q in present]
+        self._obs_weights = 64 ** np.arange(min(self.m + 1, 10) - 1, -1, -1, dtype=np.int64)
         if all(len(v.routes) == 1 for v in ctx.vehicles):
             r0 = np.array([ctx.ego_route] + [v.routes[0] for v in ctx.vehicles])
             off = tables.offset[r0[:, None], r0[None, :]][None]
@@ -330,7 +334,7 @@ class CpodModel(BatchPOMDP):
         n, k = S.shape
         out = np.zeros((n, k), dtype=bool)
         stop = np.full((n, k), np.inf)
-        for (p, q), (enter_p, exit_p, enter_q, exit_q, p_yields) in self.tables.zones.items():
+        for p, q, (enter_p, exit_p, enter_q, exit_q, p_yields) in self._zones:
             if not p_yields:
                 continue
             on_p = R == p
@@ -432,7 +436,7 @@ class CpodModel(BatchPOMDP):
         a conflict zone with another vehicle. The margin covers what the ego's noisy estimates cannot."""
         crash = (ahead < self.cfg.crash_margin).any(axis=1) | (behind < 0.0).any(axis=1)
         ego_route = self.ctx.ego_route
-        for (p, q), (enter_p, exit_p, enter_q, exit_q, _) in self.tables.zones.items():
+        for p, q, (enter_p, exit_p, enter_q, exit_q, _) in self._zones:
             if p != ego_route:
                 continue
             ego_in = (S[:, 0] > enter_p) & (S[:, 0] < exit_p)
@@ -446,9 +450,7 @@ class CpodModel(BatchPOMDP):
         if self.m:
             hidden = self.coop[None, :] & ~active[:, None]
             bins[:, 1:] = np.where(hidden, 63, bins[:, 1:])
-        key = np.zeros(len(V), dtype=np.int64)
-        for k in range(min(bins.shape[1], 10)):  # 6 bits a vehicle: at most 10 fit an int64
-            key = key * 64 + bins[:, k]
+        key = bins[:, : len(self._obs_weights)] @ self._obs_weights  # 6 bits a vehicle: at most 10 fit an int64
         return key * 2 + active
 
     def observation_likelihood(self, next_states, action, obs_key):
@@ -515,7 +517,7 @@ class CpodModel(BatchPOMDP):
         """Where the ego must stop to give way at its next conflict zone (inf when the way is clear)."""
         out = np.full(len(S), np.inf)
         ego_route = self.ctx.ego_route
-        for (p, q), (enter_p, exit_p, enter_q, exit_q, p_yields) in self.tables.zones.items():
+        for p, q, (enter_p, exit_p, enter_q, exit_q, p_yields) in self._zones:
             if p != ego_route or not p_yields:
                 continue
             stop = enter_p - 1.0 - 0.5 * self.cfg.ego_length
