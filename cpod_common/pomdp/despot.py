@@ -75,7 +75,8 @@ class SearchResult:
     action: chosen action; trials: completed trials; wall_time: seconds spent
     in :meth:`Despot.search`; root_lower / root_upper: root bounds (discounted
     value, reward units); root_value: value of the chosen action's lower bound
-    (or of the default move); vnodes / qnodes: tree size.
+    (or of the default move); vnodes / qnodes: tree size; extra: root bounds
+    before the first trial and the seconds spent in trials.
     """
 
     action: int
@@ -206,6 +207,7 @@ class Despot:
         root = VNode(states, np.arange(k, dtype=np.int64), 0, float(weights.sum()), None, None)
         self._init_children([root], states, root.sid, [k], 0)
         self.root = root
+        initial = (root.lower, root.upper)
 
         trials = 0
         trial_time = 0.0
@@ -232,6 +234,7 @@ class Despot:
             action=action, trials=trials, wall_time=time.perf_counter() - start,
             root_lower=root.lower, root_upper=root.upper, root_value=value,
             vnodes=self._vnodes, qnodes=self._qnodes,
+            extra={"initial_lower": initial[0], "initial_upper": initial[1], "trial_seconds": trial_time},
         )
 
     # ------------------------------------------------------------------ trials
@@ -361,11 +364,17 @@ class Despot:
                     continue
                 nxt, obs, sid = nxt[alive], obs[alive], sid[alive]
             keys, inv = dense_keys(obs)
-            if len(keys) > 1:  # make each child's particles contiguous
+            num_keys = len(keys)
+            if num_keys > 1:  # make each child's particles contiguous
                 order = np.argsort(inv, kind="stable")
                 nxt, sid = nxt[order], sid[order]
-                counts.extend(np.bincount(inv, minlength=len(keys)).tolist())
-                children.extend(VNode(None, None, depth, 0.0, q, k) for k in keys.tolist())
+                if num_keys == 2:  # binary sensor: one sum instead of a histogram
+                    ones = int(inv.sum())
+                    counts += (len(inv) - ones, ones)
+                else:
+                    counts.extend(np.bincount(inv, minlength=num_keys).tolist())
+                for k in keys.tolist():
+                    children.append(VNode(None, None, depth, 0.0, q, k))
             else:
                 counts.append(len(sid))
                 children.append(VNode(None, None, depth, 0.0, q, int(keys[0])))
