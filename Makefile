@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench venv clean screenshot
 
 venv: $(STAMP)
 
@@ -22,6 +22,18 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m benchmarks
+
+# The T-junction at the ego's first activation, rendered by the real Rerun viewer, headless: Xvfb and Mesa's
+# software Vulkan. Needs the Debian packages xvfb and mesa-vulkan-drivers (sudo apt-get install xvfb
+# mesa-vulkan-drivers) and pyarrow in the venv.
+SHOT_RUN ?= runs/screenshot
+SHOT_PNG ?= docs/images/t_junction_activation.png
+screenshot: $(STAMP)
+	@command -v xvfb-run >/dev/null || { echo "make screenshot: xvfb-run is missing: sudo apt-get install xvfb mesa-vulkan-drivers" >&2; exit 1; }
+	@ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || { echo "make screenshot: Mesa's software Vulkan is missing: sudo apt-get install mesa-vulkan-drivers" >&2; exit 1; }
+	@$(PY) -c "import pyarrow" 2>/dev/null || { echo "make screenshot: pyarrow is missing: $(PY) -m pip install pyarrow" >&2; exit 1; }
+	$(VENV)/bin/cpod run --scenario t_junction --mode cpod --seed 0 --out $(SHOT_RUN) --run-id screenshot --quiet
+	$(PY) -m cpod_common.recording screenshot $(SHOT_RUN) $(SHOT_PNG)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from . import scenarios
 from .keys import validate_run_id
-from .launcher import Launcher, RunLog, finite_or_null, local_services
+from .launcher import Launcher, RunLog, finite_or_null, local_services, recording_outcome
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
 
@@ -72,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--run-id", type=_run_id, default=None, help="the Zenoh namespace cpod/<run_id> (default: generated)")
     run.add_argument("--in-process", action="store_true", help="run the in-process Simulation instead of the services")
     run.add_argument("--quiet", action="store_true", help="print only the summary")
+    run.add_argument("--rerun-connect", default=None, metavar="URL",
+                     help="also stream the recording live to a running Rerun viewer, "
+                          "e.g. rerun+http://127.0.0.1:9876/proxy")
+    run.add_argument("--no-recording", action="store_true",
+                     help="no Rerun recording (by default DIR/recording.rrd, merged from every service's own .rrd)")
     return parser
 
 
@@ -128,7 +133,8 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
 
 def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
     specs = local_services(scenario, scenario_arg=str(args.scenario), run_id=run_id, seed=args.seed, mode=mode,
-                           clock=args.clock, out=out, tick_timeout_s=args.tick_timeout_s)
+                           clock=args.clock, out=out, tick_timeout_s=args.tick_timeout_s,
+                           record=not args.no_recording, rerun_connect=args.rerun_connect)
     if args.quiet:
         next(s for s in specs if s.name == "world").argv.append("--quiet")
     if not args.quiet:
@@ -151,6 +157,10 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
         print(f"cpod: error: the world wrote no results ({e})", file=sys.stderr)
         return 1
     _print_summary(res, scenario.sim.dt, wall, out)
+    if not args.no_recording:
+        ok, line = recording_outcome(out)
+        print(line if ok else f"cpod: error: {line}", file=sys.stdout if ok else sys.stderr)
+        return 0 if ok else 1
     return 0
 
 

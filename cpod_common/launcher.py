@@ -17,6 +17,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -104,9 +105,12 @@ class ServiceSpec:
 
 
 def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode: str, clock: str, out: Path,
-                   tick_timeout_s: float, python: str = sys.executable, extra: dict[str, list[str]] | None = None
-                   ) -> list[ServiceSpec]:
-    """The command lines of every service of one local run, peer to peer on loopback."""
+                   tick_timeout_s: float, python: str = sys.executable, extra: dict[str, list[str]] | None = None,
+                   record: bool = False, rerun_connect: str | None = None) -> list[ServiceSpec]:
+    """The command lines of every service of one local run, peer to peer on loopback.
+
+    ``record``: the world, the bridge and the ego each save ``<out>/<service>.rrd`` (see
+    :func:`merge_recording`); ``rerun_connect``: they also stream to the viewer at that URL."""
     out.mkdir(parents=True, exist_ok=True)
     config = out / "zenoh-local.json5"
     config.write_text(json.dumps(LOCAL_ZENOH_CONFIG, indent=2) + "\n")
@@ -115,21 +119,51 @@ def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode:
     ports = free_ports(len(names))
     common = ["--run-id", run_id, "--scenario", scenario_arg, "--seed", str(seed), "--clock", clock,
               "--tick-timeout-s", repr(tick_timeout_s), "--mode", "peer", "--config", str(config)]
+    rec = (["--record"] if record else []) + (["--rerun-connect", rerun_connect] if rerun_connect else [])
     specs = []
     for i, name in enumerate(names):
         net = ["--listen", f"tcp/127.0.0.1:{ports[i]}"]
         if i:
             net += ["--connect", *(f"tcp/127.0.0.1:{p}" for p in ports[:i])]
         if name == "world":
-            argv = [python, "-m", "services.world", "--out", str(out)]
+            argv = [python, "-m", "services.world", "--out", str(out), *rec]
         elif name == "v2v_bridge":
-            argv = [python, "-m", "services.v2v_bridge"]
+            argv = [python, "-m", "services.v2v_bridge", "--out", str(out), *rec]
         elif name == "ego":
-            argv = [python, "-m", "services.ego", "--ego-mode", mode, "--out", str(out)]
+            argv = [python, "-m", "services.ego", "--ego-mode", mode, "--out", str(out), *rec]
         else:
             argv = [python, "-m", "services.iov", "--vehicle", name[4:], "--out", str(out)]
         specs.append(ServiceSpec(name, argv + common + net + list((extra or {}).get(name, [])), name == "world"))
     return specs
+
+
+RECORDED_SERVICES = ("world", "v2v_bridge", "ego")  # the processes that log to the run's Rerun recording
+
+
+def merge_recording(out: Path) -> Path:
+    """Merge the services' ``<out>/<service>.rrd`` into ``<out>/recording.rrd`` (``rerun rrd merge``)."""
+    from .recording import merge_recordings
+
+    return merge_recordings(out, RECORDED_SERVICES)
+
+
+def open_command(path: Path) -> str:
+    """The command that opens a recording in the viewer: ``rerun`` when on PATH, else the venv's or the package's."""
+    from .recording import rerun_binary
+
+    if shutil.which("rerun"):
+        return f"rerun {path}"
+    venv_rerun = Path(sys.executable).with_name("rerun")
+    return f"{venv_rerun if venv_rerun.is_file() else rerun_binary()} {path}"
+
+
+def recording_outcome(out: Path) -> tuple[bool, str]:
+    """After a recorded run: merge, and the line to print (True) or the error (False)."""
+    try:
+        path = merge_recording(out)
+    except (RuntimeError, OSError, subprocess.TimeoutExpired) as e:
+        return False, f"the recording could not be merged: {e}"
+    return True, f"recording: {path}\n  open it with: {open_command(path)}"
 
 
 class Launcher:

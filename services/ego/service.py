@@ -11,6 +11,8 @@ import json
 import os
 import sys
 
+from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_args, close_recording, open_recording,
+                                   recording_options)
 from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
 from cpod_common.transport import log, open_session, parse_or_exit
 from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial, out_dir
@@ -24,6 +26,7 @@ def build_parser():
     p.add_argument("--ego-mode", default=None,
                    help=f"decision mode: {', '.join(EGO_MODES)} [CPOD_EGO_MODE; default cpod once the planner "
                         f"imports, else driver]")
+    add_recording_args(p)
     return p
 
 
@@ -42,11 +45,16 @@ def main(argv=None) -> int:
     except AgentUnavailable as e:
         print(f"cpod-ego: error: --ego-mode: {e}", file=sys.stderr)
         return 2
+    # recording (Rerun): the extended map, belief cubes and decisions, logged as the agent acts
+    out = out_dir(args)
+    record, connect = recording_options(args)
+    rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
+    if rec is not None:
+        agent = RecordedAgent(agent, EgoRecording(rec, scenario))
     # session, wiring
     session = open_session(args)
     node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe)
     # loop
-    out = out_dir(args)
     try:
         code = node.run()
         # shutdown: the byte count for the world's results, before the session closes
@@ -61,3 +69,4 @@ def main(argv=None) -> int:
     finally:
         node.write_latency(out)
         node.close()
+        close_recording(rec)

@@ -21,12 +21,16 @@ bridge stands for the radio channel, which is part of the environment. No vehicl
 from __future__ import annotations
 
 import math
+import os
 import sys
+from pathlib import Path
 
 from cpod_common import scenarios
 from cpod_common.keys import Keys
 from cpod_common.link_model import Link, link_rng
 from cpod_common.messages import Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode
+from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
+                                   recording_options, set_time)
 from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
                                    close_session, install_stop_signals, is_put, log, monotonic, open_session,
                                    parse_or_exit, payload)
@@ -37,8 +41,9 @@ VEHICLE_SERVICES = ("ego", "iov")
 
 
 class Bridge:
-    def __init__(self, args, session, scenario):
+    def __init__(self, args, session, scenario, rec=None):
         self.args, self.session, self.scenario = args, session, scenario
+        self.rec = rec  # the Rerun recording (bytes per link, links opening and closing), or None
         self.keys = keys = Keys(args.run_id)
         self.ids = [v.id for v in scenario.vehicles]
         self.sources = [v.id for v in scenario.vehicles if v.connected]
@@ -131,6 +136,10 @@ class Bridge:
     def settle(self, k: int) -> None:
         """Fix the link state for tick k from the rx matching status; report per source."""
         now_open = {link for link, pub in self.rx_pubs.items() if pub.matching_status.matching}
+        if self.rec is not None and now_open != self.open:
+            set_time(self.rec, k, k * self.scenario.sim.dt)
+            for src, dst in sorted(now_open ^ self.open):
+                log_event(self.rec, SERVICE, f"tick {k}: link {src} → {dst} {'opens' if (src, dst) in now_open else 'closes'}")
         for link in sorted(self.open - now_open):
             self.links[link].close()
         self.open = now_open
@@ -173,6 +182,9 @@ class Bridge:
                 pub.put(item)
             self.stats_pub.put(encode(LinkStats(src, dst, k, link.bytes_total, link.bytes_tick, link.messages,
                                                 link.dropped)))
+        if self.rec is not None:
+            log_link_bytes(self.rec, k, k * self.scenario.sim.dt,
+                           {link: self.links[link].bytes_tick if link in self.open else 0 for link in self.links})
         for key in [key for key in self.maps if key[1] <= k]:
             del self.maps[key]
         for t in [t for t in self.truth if t <= k]:
@@ -227,6 +239,8 @@ def build_parser():
                                                           "from the scenario; forwards on demand; meters bytes.")
     add_transport_args(p)
     add_clock_args(p)
+    p.add_argument("--out", type=Path, default=None, help="run folder for the recording [CPOD_OUT]")
+    add_recording_args(p)
     return p
 
 
@@ -238,11 +252,15 @@ def main(argv=None) -> int:
     except scenarios.ScenarioError as e:
         print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
         return 2
+    out = args.out or (Path(os.environ["CPOD_OUT"]) if os.environ.get("CPOD_OUT") else None)
+    record, connect = recording_options(args)
+    rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
     # session, wiring
     session = open_session(args)
-    bridge = Bridge(args, session, scenario)
+    bridge = Bridge(args, session, scenario, rec)
     # loop, shutdown
     try:
         return bridge.run()
     finally:
         bridge.close()
+        close_recording(rec)

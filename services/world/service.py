@@ -26,6 +26,9 @@ from cpod_common.keys import Keys
 from cpod_common.launcher import RunLog, finite_or_null
 from cpod_common.messages import Control, Decision, LinkStats, MessageError, Tick, decode_as, encode
 from cpod_common.metrics import RunRecorder
+from cpod_common.recording import (WorldRecording, add_recording_args, blueprint, close_recording, open_recording,
+                                   recording_options)
+from cpod_common.sensing import visibility
 from cpod_common.simulation import iov_of
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, add_clock_args, add_transport_args,
                                    close_session, install_stop_signals, is_put, log, missing_text, monotonic,
@@ -70,6 +73,13 @@ class WorldNode:
                      session.liveliness().declare_subscriber(keys.alive_all(), self.inbox.handler("alive"),
                                                              history=True)]
         self.token = session.liveliness().declare_token(keys.alive(SERVICE, SERVICE))
+        # recording (Rerun): the scene, Fig. 5's series and the events; this process sends the one blueprint
+        record, connect = recording_options(args)
+        hidden = next((v.id for v in scenario.vehicles if v.role == "obstacle"), None)
+        self.rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect,
+                                  blueprint=blueprint(scenario, hidden))
+        links = [(s, d) for s in self.sources for d in self.world.ids if d != s]
+        self.recording = WorldRecording(self.rec, scenario, links) if self.rec is not None else None
 
     # ------------------------------------------------------------------ events
     def handle(self, ev) -> None:
@@ -122,12 +132,22 @@ class WorldNode:
         self.wait_for(lambda: need <= self.alive, monotonic() + timeout_s)
         return need - self.alive
 
-    def publish_tick(self, frames) -> None:
+    def publish_tick(self, frames):
         w = self.world
         self.tick_pub.put(encode(Tick(w.tick, w.t, w.dt, False)))
-        self.truth_pub.put(encode(w.truth()))  # before the frames: the bridge needs it for this tick's range
+        truth = w.truth()
+        self.truth_pub.put(encode(truth))  # before the frames: the bridge needs it for this tick's range
         for vid in w.ids:
             self.sensor_pubs[vid].put(encode(frames[vid]))
+        return truth
+
+    def record_scene(self, truth) -> None:
+        """The scene of tick k (logged while the vehicles act on it); it reads, never changes, the world."""
+        w = self.world
+        seen = visibility(w.fleet(), w.occluders, self.scenario.sensor, observers=[w.ids.index(self.ego)])[0]
+        hidden = [vid for vid, s in zip(w.ids, seen) if not s and vid != self.ego]
+        clearance = w.clearance(self.ego, self.iov) if self.iov is not None else None
+        self.recording.scene(truth, hidden, clearance, w.collisions)
 
     def run(self, quiet: bool) -> bool:
         """The tick loop; False when stopped before the end."""
@@ -147,7 +167,9 @@ class WorldNode:
             frames = w.sensor_frames()
             if self.iov is not None:
                 self.recorder.observe_iov_map(k, {o.id for o in frames[self.iov].map.objects})
-            self.publish_tick(frames)
+            truth = self.publish_tick(frames)
+            if self.recording is not None:
+                self.record_scene(truth)
             deadline = monotonic() + self.args.tick_timeout_s if lockstep else t0 + (k + 1) * w.dt
             got = self.controls.setdefault(k, {})
             self.wait_for(lambda: len(got) == len(w.ids), deadline)
@@ -160,6 +182,8 @@ class WorldNode:
             decision = self.decisions.pop(k, None)  # the ego puts it before its Control: it is here by now
             if decision is not None:
                 self.in_force = decision
+            if self.recording is not None:  # the ego's command applied at k (held when late)
+                self.recording.command(truth, (controls.get(self.ego) or w.controls[self.ego]).acc, late)
             w.step(controls)
             self.log.tick(k, {vid: controls.get(vid) for vid in w.ids}, decision)
             clearance = w.clearance(self.ego, self.iov) if self.iov is not None else None
@@ -175,7 +199,17 @@ class WorldNode:
             if not lockstep:
                 self.wait_for(lambda: False, t0 + (k + 1) * w.dt)  # hold the wall clock; late Controls are stale
         self.wall_s = time.perf_counter() - self.wall_start
+        if self.recording is not None:
+            self.record_end()
         return True
+
+    def record_end(self) -> None:
+        """The last state (tick N, after the last step) and why the run ended."""
+        w = self.world
+        self.record_scene(w.truth())
+        why = ("the ego collided" if w.ego_collided() else "the ego reached its goal" if w.s[self.ego] >= self.goal_s
+               else "time limit")
+        self.recording.end(w.tick, w.t, why)
 
     def done(self) -> bool:
         w = self.world
@@ -228,6 +262,7 @@ class WorldNode:
             except Exception:
                 pass
         close_session(self.session)
+        close_recording(self.rec)
 
 
 def build_parser():
@@ -238,6 +273,7 @@ def build_parser():
     p.add_argument("--startup-timeout-s", type=float, default=None,
                    help="how long to wait for every service before tick 0 [CPOD_STARTUP_TIMEOUT_S, default 30]")
     p.add_argument("--quiet", action="store_true", help="no line per simulated second")
+    add_recording_args(p)
     return p
 
 
