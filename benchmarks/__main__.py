@@ -5,7 +5,7 @@ Each one also runs alone, with more options: `python -m benchmarks.<name> --help
 
 import sys
 
-from . import despot, distributed, planner, sensing
+from . import despot, distributed, evaluation, planner, sensing
 
 RUNS = [
     ("sensing with occlusion per tick", sensing.main, []),
@@ -14,6 +14,7 @@ RUNS = [
     ("DESPOT on Tag, 1 s per step", despot.main, ["--problem", "tag", "--runs", "5", "--seconds", "1"]),
     ("CPoD planner per decision", planner.main, ["--seeds", "2"]),
     ("distributed lockstep", distributed.main, []),
+    ("evaluation wall time", evaluation.main, []),
 ]
 
 if __name__ == "__main__":

@@ -2,6 +2,8 @@
 
     cpod scenarios                       list the scenarios available by name
     cpod run --scenario t_junction       run one trial and write DIR/results.json
+    cpod eval --scenario t_junction      paired trials per mode: DIR/trials.csv, DIR/summary.json
+    cpod report DIR                      the figures of an eval folder
 
 ``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
 peer to peer over Zenoh on loopback, waits for the run to end and prints its summary. ``--in-process`` runs
@@ -19,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import scenarios
+from . import eval_cli, scenarios
 from .keys import validate_run_id
 from .launcher import Launcher, RunLog, finite_or_null, local_services, recording_outcome
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
@@ -77,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "e.g. rerun+http://127.0.0.1:9876/proxy")
     run.add_argument("--no-recording", action="store_true",
                      help="no Rerun recording (by default DIR/recording.rrd, merged from every service's own .rrd)")
+    eval_cli.add_subcommands(sub)  # cpod eval, cpod report
     return parser
 
 
@@ -182,7 +185,8 @@ def cmd_run(args) -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"scenarios": cmd_scenarios, "run": cmd_run}[args.command](args)
+        handler = getattr(args, "handler", None) or {"scenarios": cmd_scenarios, "run": cmd_run}[args.command]
+        return handler(args)
     except scenarios.ScenarioError as e:
         print(f"cpod: error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,157 @@
+"""``cpod eval`` and ``cpod report``: register them on the ``cpod`` command with :func:`add_subcommands`.
+
+    cpod eval --scenario t_junction --modes cpod,cpwo,cpw,rule --trials 100 --jobs 2 --seed 0 --out runs/eval
+    cpod report runs/eval [--trial 0 --mode cpod]
+
+Wiring (in ``cpod_common/cli.py``): ``eval_cli.add_subcommands(sub)`` in ``build_parser``; the handlers set
+``args.handler``, so ``main`` can dispatch with ``args.handler(args)`` for these two commands. Standalone,
+for testing: ``python -m cpod_common.eval_cli eval ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from . import scenarios
+
+PROG = "cpod"
+
+
+def _int(kind: str, lo: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {v}")
+        return v
+    parse.__name__ = kind
+    return parse
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse prints the whole usage before an error; these subcommands print one line."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def add_subcommands(subparsers) -> None:
+    """Add ``eval`` and ``report`` to the ``cpod`` command's subparsers; each sets ``handler``."""
+    from .evaluation import default_jobs
+
+    ev = subparsers.add_parser("eval", help="many trials per ego mode, paired by seed: trials.csv, summary.json",
+                               description="Run N paired trials of a scenario per ego mode (trial i: seed S+i) "
+                                           "and write DIR/trials.csv, DIR/summary.json and DIR/traces/.")
+    ev.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
+    ev.add_argument("--modes", default="cpod,cpwo,cpw,rule", help="comma-separated ego modes (default: %(default)s)")
+    ev.add_argument("--trials", type=_int("a positive number of trials", 1), default=4, help="trials per mode")
+    ev.add_argument("--jobs", type=_int("at least 1 job", 1), default=default_jobs(),
+                    help="parallel worker processes (default: %(default)s)")
+    ev.add_argument("--seed", type=_int("a non-negative integer", 0), default=0, help="trial i uses seed SEED+i")
+    ev.add_argument("--distributed", action="store_true",
+                    help="run each trial through the real Zenoh services in lockstep (one run id and ports each)")
+    ev.add_argument("--out", type=Path, default=None, help="output folder (default runs/eval-<scenario>-s<seed>-n<trials>)")
+    ev.add_argument("--no-traces", action="store_true", help="do not write DIR/traces/<mode>-<trial>.json")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+    ev.set_defaults(handler=cmd_eval)
+
+    rep = subparsers.add_parser("report", help="figures (PNG) of a `cpod eval` folder; needs cpod[plots]",
+                                description="Draw the paper's Fig. 6 (BOC vs MOC, means with CIs), bytes per mode "
+                                            "and Fig. 5 (one trial's time series) next to the data.")
+    rep.add_argument("dir", type=Path, help="a folder written by `cpod eval`")
+    rep.add_argument("--trial", type=_int("a non-negative integer", 0), default=0, help="the trial of Fig. 5")
+    rep.add_argument("--mode", default="cpod", help="the mode of Fig. 5 (default: %(default)s)")
+    rep.set_defaults(handler=cmd_report)
+    for p in (ev, rep):  # errors in one line
+        p.error = _OneLineParser.error.__get__(p)
+
+
+def _fmt(stat: dict, digits: int = 2) -> str:
+    m, (lo, hi) = stat["mean"], stat["ci"]
+    if m is None:
+        return "n/a"
+    if lo is None:
+        return f"{m:.{digits}f}"
+    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def print_summary(summary: dict, out: Path) -> None:
+    modes = summary["modes"]
+    print(f"{'mode':6s} {'n':>4s}  {'BOC [m] (95% CI)':24s} {'MOC [m] (95% CI)':24s} {'coll':>4s}  "
+          f"{'active':>6s}  {'V2V kB/trial':>12s}")
+    for m, e in modes.items():
+        kb = e["v2v_bytes"]["mean"]
+        act = e["active_share"]["mean"]
+        print(f"{m:6s} {e['trials']:4d}  {_fmt(e['boc_m']):24s} {_fmt(e['moc_m']):24s} {e['collision_trials']:4d}  "
+              f"{act if act is not None else math.nan:6.2f}  {kb / 1000 if kb is not None else math.nan:12.1f}")
+    ref = summary["reference"]
+    for m, e in summary["paired_vs_reference"].items():
+        print(f"{m} - {ref} (paired): BOC {_fmt(e['boc_m'])} m, MOC {_fmt(e['moc_m'])} m, "
+              f"bytes {_fmt(e['v2v_bytes'], 0)}")
+    print(f"results: {out / 'trials.csv'}, {out / 'summary.json'}")
+
+
+def cmd_eval(args) -> int:
+    from .evaluation import EvalConfig, EvalError, evaluate, parse_modes
+    from .service_agents import AgentUnavailable
+
+    modes = parse_modes(args.modes)
+    try:
+        name = scenarios.load(args.scenario).name
+    except scenarios.ScenarioError as e:
+        print(f"{PROG}: error: --scenario: {e}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"eval-{name}-s{args.seed}-n{args.trials}"
+    cfg = EvalConfig(args.scenario, modes, args.trials, args.seed, args.jobs, args.distributed, out,
+                     traces=not args.no_traces)
+    try:
+        cfg.validate()
+    except (EvalError, scenarios.ScenarioError) as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    progress = not args.quiet and sys.stderr.isatty()
+    try:
+        summary = evaluate(cfg, progress=progress)
+    except (EvalError, AgentUnavailable, scenarios.ScenarioError) as e:
+        print(f"{PROG}: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: error: interrupted", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print_summary(summary, out)
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import ReportError, report
+
+    try:
+        paths = report(args.dir, trial=args.trial, mode=args.mode)
+    except ReportError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    for p in paths:
+        print(p)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(prog=PROG, description="cpod eval and report (standalone entry, for testing).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_subcommands(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.handler(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

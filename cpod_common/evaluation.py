@@ -1,0 +1,445 @@
+"""``cpod eval``: many trials of one scenario per ego mode, paired by seed, and their statistics (paper §V-B).
+
+Trial ``i`` of every mode runs the situation ``scenario.draw(seed + i)`` with every agent seeded ``seed + i``,
+so the modes are compared on the same drawn situations (a paired comparison). A trial runs either in-process
+(the lockstep :class:`~cpod_common.simulation.Simulation`) or, with ``distributed=True``, through the real
+Zenoh services in lockstep (the launcher of ``cpod run``, one run folder, run id and set of ports per trial).
+Trials run in a ``ProcessPoolExecutor`` with the ``spawn`` start method, so no process forks after a Zenoh
+session opened anywhere.
+
+Outputs, in the output folder:
+
+- ``trials.csv``: one row per (mode, trial), columns :data:`CSV_COLUMNS`, rows in the order of the modes as
+  given, then by trial. Floats are written with ``repr`` (the shortest text that reads back to the same
+  float, so the file is deterministic and exact); an undefined metric (NaN: no BOC, no time to goal) is an
+  empty field. No wall time is written, so the same arguments give a byte-identical file.
+- ``summary.json``: per mode, the mean and 95 % confidence interval (Student's t) of every metric over the
+  trials where it is defined, collision counts and bytes; per other mode, the paired difference
+  ``mode − reference`` (the reference is ``cpod`` when evaluated, else the first mode) of BOC, MOC and bytes,
+  over the trials where both are defined, with its 95 % CI; the arguments and the planner budget.
+- ``traces/<mode>-<trial>.json`` (in-process runs): per tick ``t``, the ego–IOV clearance, the ego's and the
+  IOV's speeds and the ego's acceleration command, and per decision ``a_acc``, ``a_cpod``, the IOV id and the
+  intention beliefs; floats rounded to 6 decimals. ``cpod report`` draws Fig. 5 from it. A distributed run
+  writes none (the world service keeps no per-tick trace); ``cpod report`` then re-runs that one trial
+  in-process, which makes the same decisions (the parity the service tests check).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import multiprocessing
+import os
+import secrets
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from . import scenarios
+from .service_agents import EGO_MODES, PLANNER_MODES
+
+CSV_COLUMNS = ("scenario", "mode", "trial", "seed", "boc_m", "moc_m", "collisions", "time_to_goal_s",
+               "active_share", "v2v_bytes")
+METRICS = ("boc_m", "moc_m", "collisions", "time_to_goal_s", "active_share", "v2v_bytes")
+PAIRED_METRICS = ("boc_m", "moc_m", "v2v_bytes")
+DEFAULT_MODES = PLANNER_MODES
+CONFIDENCE = 0.95
+TRACE_DIGITS = 6
+DISTRIBUTED_TIMEOUT_S = 900.0  # one distributed trial that has not finished by then fails the eval [s]
+TICK_TIMEOUT_S = 5.0
+
+
+class EvalError(RuntimeError):
+    """An evaluation that cannot run or did not finish; the message is one line."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    scenario: str  # a name or a TOML path, as given
+    modes: tuple[str, ...] = DEFAULT_MODES
+    trials: int = 4
+    seed: int = 0
+    jobs: int = 1
+    distributed: bool = False
+    out: Path = Path("runs/eval")
+    traces: bool = True
+
+    def validate(self) -> "scenarios.Scenario":
+        """Check the arguments; returns the loaded scenario. Raises EvalError or ScenarioError (one line)."""
+        if not self.modes:
+            raise EvalError("--modes: give at least one mode")
+        for m in self.modes:
+            if m not in EGO_MODES:
+                raise EvalError(f"--modes: unknown mode {m!r}; expected some of {', '.join(EGO_MODES)}")
+        if len(set(self.modes)) != len(self.modes):
+            raise EvalError(f"--modes: a mode is repeated in {','.join(self.modes)}")
+        if not isinstance(self.trials, int) or self.trials < 1:
+            raise EvalError(f"--trials: expected a positive number of trials, got {self.trials}")
+        if not isinstance(self.jobs, int) or self.jobs < 1:
+            raise EvalError(f"--jobs: expected at least 1 job, got {self.jobs}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise EvalError(f"--seed: expected a non-negative integer, got {self.seed}")
+        return scenarios.load(self.scenario)
+
+
+def parse_modes(text: str) -> tuple[str, ...]:
+    return tuple(m.strip() for m in text.split(",") if m.strip())
+
+
+def planner_budget(scenario: "scenarios.Scenario") -> dict:
+    """The ego's planner settings for this scenario (its ``[planner]`` table over the defaults)."""
+    from .ego_agent import PlannerConfig
+
+    try:
+        cfg = PlannerConfig.from_table(scenario.planner)
+    except ValueError as e:
+        raise EvalError(f"{scenario.path}: {e}") from None
+    return dataclasses.asdict(cfg)
+
+
+# ------------------------------------------------------------------------------------------ one trial
+@dataclass(frozen=True)
+class TrialTask:
+    scenario_path: str  # resolved, absolute
+    mode: str
+    trial: int
+    seed: int
+    distributed: bool
+    traces: bool
+    out: str  # the eval's folder; a distributed trial runs in out/runs/<mode>-<trial>
+
+
+_SCENARIOS: dict[tuple, "scenarios.Scenario"] = {}  # a worker loads each scenario file once
+
+
+def _scenario(path: str) -> "scenarios.Scenario":
+    st = os.stat(path)
+    key = (path, st.st_mtime_ns, st.st_size)
+    if key not in _SCENARIOS:
+        _SCENARIOS[key] = scenarios.load(path)
+    return _SCENARIOS[key]
+
+
+def _r(x) -> float | None:
+    """A float rounded for a trace; None for NaN or infinity (JSON has neither)."""
+    if x is None:
+        return None
+    x = float(x)
+    return round(x, TRACE_DIGITS) if math.isfinite(x) else None
+
+
+def _row(scenario: str, task: TrialTask, metrics: dict) -> dict:
+    def num(k):
+        v = metrics.get(k)
+        return math.nan if v is None else float(v)
+
+    return {"scenario": scenario, "mode": task.mode, "trial": task.trial, "seed": task.seed,
+            "boc_m": num("boc_m"), "moc_m": num("moc_m"), "collisions": int(metrics["collisions"]),
+            "time_to_goal_s": num("time_to_goal_s"), "active_share": num("active_share"),
+            "v2v_bytes": int(metrics["v2v_bytes"])}
+
+
+def decision_record(d) -> dict:
+    return {"tick": d.tick, "t": _r(d.t), "a_acc": d.a_acc, "a_cpod": d.a_cpod, "iov": d.iov,
+            "beliefs": {vid: [_r(p) for p in b] for vid, b in sorted(d.beliefs.items())}}
+
+
+def initial_state(trial: "scenarios.Trial") -> dict:
+    """The drawn situation of a trial, per vehicle (what pairs the modes' trial i)."""
+    return {vid: {"s_m": _r(v.s), "speed_mps": _r(v.speed), "intention": v.intention.name,
+                  "switch_time_s": _r(v.switch_time), "switch_to": v.switch_to.name if v.switch_to is not None else None}
+            for vid, v in sorted(trial.vehicles.items())}
+
+
+def run_in_process(scenario: "scenarios.Scenario", mode: str, seed: int, with_trace: bool = True
+                   ) -> tuple[dict, dict | None]:
+    """One trial in the in-process Simulation: (its metrics, its trace or None)."""
+    from .service_agents import make_agents
+    from .simulation import Simulation
+
+    trial = scenario.draw(seed)
+    sim = Simulation(scenario, seed, agents=make_agents(scenario, trial, mode, seed), trial=trial)
+    ticks = {"t": [], "clearance_m": [], "ego_speed_mps": [], "iov_speed_mps": [], "ego_acc_mps2": []}
+    obstacles = [v.id for v in scenario.vehicles if v.role == "obstacle"]
+    ticks.update({f"clearance_{o}_m": [] for o in obstacles})
+
+    def on_tick(s, controls):
+        w = s.world
+        ticks["t"].append(_r(w.t))
+        ticks["clearance_m"].append(_r(w.clearance(s.ego, s.iov)) if s.iov else None)
+        ticks["ego_speed_mps"].append(_r(w.states[s.ego].speed))
+        ticks["iov_speed_mps"].append(_r(w.states[s.iov].speed) if s.iov else None)
+        ticks["ego_acc_mps2"].append(_r(controls[s.ego].acc))
+        for o in obstacles:
+            ticks[f"clearance_{o}_m"].append(_r(w.clearance(s.ego, o)))
+
+    result = sim.run(on_tick if with_trace else None)
+    trace = None
+    if with_trace:
+        trace = {"scenario": scenario.name, "mode": mode, "seed": seed, "dt": scenario.sim.dt,
+                 "ego": sim.ego, "iov": sim.iov, "obstacles": obstacles, "initial": initial_state(trial), "ticks": ticks,
+                 "decisions": [decision_record(d) for d in result.decisions],
+                 "metrics": {k: _r(v) if isinstance(v, float) else v for k, v in result.metrics.items()}}
+    return result.metrics, trace
+
+
+def run_distributed(scenario: "scenarios.Scenario", mode: str, seed: int, out: Path,
+                    timeout_s: float = DISTRIBUTED_TIMEOUT_S) -> dict:
+    """One trial through the real services in lockstep (``cpod run``'s launcher); returns its results.json."""
+    from .launcher import Launcher, local_services
+
+    run_id = f"eval-{mode}-{seed}-{secrets.token_hex(3)}"
+    specs = local_services(scenario, scenario_arg=str(scenario.path), run_id=run_id, seed=seed, mode=mode,
+                           clock="lockstep", out=out, tick_timeout_s=TICK_TIMEOUT_S)
+    for s in specs:
+        if s.name == "world":
+            s.argv.append("--quiet")
+            s.inherit_stdout = False  # its lines go to the log, not over the progress bar
+    results = out / "results.json"
+    results.unlink(missing_ok=True)
+    (out / "ego.json").unlink(missing_ok=True)
+    launcher = Launcher(specs, out / "logs")
+    launcher.start()
+    code, reason = launcher.wait(timeout_s)
+    if code != 0:
+        raise EvalError(f"distributed run {run_id} failed: {' '.join(str(reason).split())}")
+    try:
+        res = json.loads(results.read_text())
+    except (OSError, ValueError) as e:
+        raise EvalError(f"distributed run {run_id}: the world wrote no results ({e})") from None
+    if res.get("interrupted"):
+        raise EvalError(f"distributed run {run_id} was interrupted")
+    return res
+
+
+def run_task(task: TrialTask) -> tuple[dict, dict | None]:
+    """One (mode, trial): its CSV row and its trace (None when not kept). Runs in a worker process."""
+    scenario = _scenario(task.scenario_path)
+    try:
+        if task.distributed:
+            res = run_distributed(scenario, task.mode, task.seed, Path(task.out) / "runs" / f"{task.mode}-{task.trial}")
+            return _row(scenario.name, task, res), None
+        metrics, trace = run_in_process(scenario, task.mode, task.seed, task.traces)
+        return _row(scenario.name, task, metrics), trace
+    except EvalError:
+        raise
+    except Exception as e:  # one line, naming the trial, back to the parent
+        raise EvalError(f"{task.mode} trial {task.trial} (seed {task.seed}): {type(e).__name__}: {e}") from None
+
+
+# ------------------------------------------------------------------------------------------ progress
+class Progress:
+    """A one-line progress bar on stderr: trials done, the rate and the time left. Silent when disabled."""
+
+    def __init__(self, total: int, enabled: bool, stream=None, width: int = 28):
+        self.total, self.enabled, self.width = total, enabled, width
+        self.stream = stream or sys.stderr
+        self.done = 0
+        self.t0 = time.monotonic()
+
+    @staticmethod
+    def fmt_time(s: float) -> str:
+        if not math.isfinite(s):
+            return "--:--"
+        s = int(round(s))
+        return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+    def line(self) -> str:
+        elapsed = time.monotonic() - self.t0
+        rate = self.done / elapsed if elapsed > 0 and self.done else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else math.inf
+        fill = int(self.width * self.done / self.total) if self.total else self.width
+        return (f"eval [{'#' * fill}{'.' * (self.width - fill)}] {self.done}/{self.total} trials "
+                f"{rate * 60:.1f}/min  elapsed {self.fmt_time(elapsed)}  left {self.fmt_time(left)}")
+
+    def update(self, n: int = 1) -> None:
+        self.done += n
+        if self.enabled:
+            self.stream.write("\r" + self.line() + "\x1b[K")
+            self.stream.flush()
+
+    def start(self) -> None:
+        if self.enabled:
+            self.stream.write(self.line())
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# ------------------------------------------------------------------------------------------ the whole eval
+def tasks_for(cfg: EvalConfig, scenario_path: Path) -> list[TrialTask]:
+    """Trial-major order (trial 0 of every mode, then trial 1, ...), so a partial run stays paired."""
+    return [TrialTask(str(scenario_path), mode, i, cfg.seed + i, cfg.distributed, cfg.traces, str(cfg.out))
+            for i in range(cfg.trials) for mode in cfg.modes]
+
+
+def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = lambda: None
+              ) -> list[tuple[dict, dict | None]]:
+    """Every task, in ``jobs`` spawned worker processes (in this process when jobs is 1 and not distributed)."""
+    if jobs == 1:
+        out = []
+        for t in tasks:
+            out.append(run_task(t))
+            on_done()
+        return out
+    results: dict[int, tuple[dict, dict | None]] = {}
+    ctx = multiprocessing.get_context("spawn")  # never fork: a Zenoh session may be open somewhere
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+        pending = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    i = pending.pop(f)
+                    results[i] = f.result()  # a failed trial raises here
+                    on_done()
+        except BrokenProcessPool as e:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise EvalError(f"a worker process died ({e})") from None
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    return [results[i] for i in range(len(tasks))]
+
+
+def evaluate(cfg: EvalConfig, progress: bool = False) -> dict:
+    """Run the evaluation and write trials.csv, summary.json and the traces; returns the summary."""
+    scenario = cfg.validate()
+    budget = planner_budget(scenario) if any(m in PLANNER_MODES for m in cfg.modes) else None
+    path = Path(scenario.path).resolve()
+    tasks = tasks_for(cfg, path)
+    out = Path(cfg.out)
+    for t in tasks:  # a trace left by an earlier eval in this folder would not match this one's rows
+        (out / "traces" / f"{t.mode}-{t.trial}.json").unlink(missing_ok=True)
+    bar = Progress(len(tasks), progress)
+    bar.start()
+    try:
+        done = run_tasks(tasks, cfg.jobs, bar.update)
+    finally:
+        bar.close()
+    order = {m: k for k, m in enumerate(cfg.modes)}
+    rows = sorted((r for r, _ in done), key=lambda r: (order[r["mode"]], r["trial"]))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "trials.csv").write_text(rows_to_csv(rows))
+    for row, trace in done:
+        if trace is not None:
+            (out / "traces").mkdir(exist_ok=True)
+            (out / "traces" / f"{row['mode']}-{row['trial']}.json").write_text(trace_json(trace))
+    summary = summarize(rows, cfg.modes)
+    summary["args"] = {"scenario": cfg.scenario, "scenario_name": scenario.name, "scenario_path": str(path),
+                       "modes": list(cfg.modes), "trials": cfg.trials, "seed": cfg.seed,
+                       "seeds": [cfg.seed, cfg.seed + cfg.trials - 1], "jobs": cfg.jobs,
+                       "distributed": cfg.distributed, "engine": "distributed" if cfg.distributed else "in-process"}
+    summary["budget"] = {"planner": budget, "dt_s": scenario.sim.dt, "decision_period_s": scenario.sim.decision_period,
+                         "max_time_s": scenario.sim.max_time}
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, sort_keys=False) + "\n")
+    return summary
+
+
+def trace_json(trace: dict) -> str:
+    return json.dumps(trace, sort_keys=True, separators=(",", ":")) + "\n"
+
+
+# ------------------------------------------------------------------------------------------ CSV
+def fmt_cell(v) -> str:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return str(v)
+
+
+def rows_to_csv(rows: Iterable[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for r in rows:
+        w.writerow([fmt_cell(r[c]) for c in CSV_COLUMNS])
+    return buf.getvalue()
+
+
+def read_csv(path: Path) -> list[dict]:
+    """trials.csv back as rows of typed values (NaN for empty floats)."""
+    ints = {"trial", "seed", "collisions", "v2v_bytes"}
+    rows = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            rows.append({k: (r[k] if k in ("scenario", "mode") else int(r[k]) if k in ints
+                             else float(r[k]) if r[k] != "" else math.nan) for k in CSV_COLUMNS})
+    return rows
+
+
+# ------------------------------------------------------------------------------------------ statistics
+def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
+    """Mean, sample std and the two-sided t interval over the finite values (NaNs are left out)."""
+    from scipy import stats
+
+    x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    n = len(x)
+    if n == 0:
+        return {"n": 0, "mean": None, "std": None, "ci": [None, None]}
+    mean = float(x.mean())
+    if n == 1:
+        return {"n": 1, "mean": mean, "std": None, "ci": [None, None]}
+    std = float(x.std(ddof=1))
+    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1)) * std / math.sqrt(n)
+    return {"n": n, "mean": mean, "std": std, "ci": [mean - half, mean + half]}
+
+
+def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
+    modes = list(modes)
+    by = {m: sorted((r for r in rows if r["mode"] == m), key=lambda r: r["trial"]) for m in modes}
+    per_mode = {}
+    for m in modes:
+        rs = by[m]
+        entry = {"trials": len(rs)}
+        for k in METRICS:
+            entry[k] = mean_ci(float(r[k]) for r in rs)
+        entry["collision_trials"] = sum(r["collisions"] > 0 for r in rs)
+        entry["collisions_total"] = sum(r["collisions"] for r in rs)
+        entry["v2v_bytes_total"] = sum(r["v2v_bytes"] for r in rs)
+        entry["boc_defined"] = sum(math.isfinite(r["boc_m"]) for r in rs)
+        entry["reached_goal"] = sum(math.isfinite(r["time_to_goal_s"]) for r in rs)
+        per_mode[m] = entry
+    ref = "cpod" if "cpod" in modes else modes[0]
+    paired = {}
+    ref_by_trial = {r["trial"]: r for r in by[ref]}
+    for m in modes:
+        if m == ref:
+            continue
+        entry = {}
+        for k in PAIRED_METRICS:
+            diffs = [float(r[k]) - float(ref_by_trial[r["trial"]][k]) for r in by[m] if r["trial"] in ref_by_trial]
+            entry[k] = mean_ci(diffs)
+        paired[m] = entry
+    return {"confidence": CONFIDENCE, "interval": "Student's t over the trials where the metric is defined",
+            "reference": ref, "difference": f"mode - {ref}, paired by trial", "modes": per_mode,
+            "paired_vs_reference": paired}
+
+
+def _json_safe(d):
+    if isinstance(d, dict):
+        return {k: _json_safe(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [_json_safe(v) for v in d]
+    if isinstance(d, float) and not math.isfinite(d):
+        return None
+    if isinstance(d, np.generic):
+        return _json_safe(d.item())
+    if isinstance(d, Path):
+        return str(d)
+    return d
+
+
+def default_jobs() -> int:
+    return max(1, min(2, os.cpu_count() or 1))

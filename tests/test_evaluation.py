@@ -1,0 +1,213 @@
+"""``cpod eval``: the CSV, the summary, determinism, pairing across modes, distributed = in-process, bad arguments.
+
+Every eval here runs a small-budget copy of the T-junction (3 DESPOT trials per decision, 20 scenarios, 6 s
+simulated), so a trial takes about a second.
+"""
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cpod_common import scenarios
+from cpod_common.evaluation import CSV_COLUMNS, EvalConfig, EvalError, initial_state, mean_ci, read_csv, summarize
+from cpod_common.service_agents import ego_agent_import_error
+
+ROOT = Path(__file__).resolve().parents[1]
+MODES = ("cpod", "cpwo", "cpw", "rule")
+pytestmark = pytest.mark.skipif(ego_agent_import_error() is not None, reason="the ego's planner does not import")
+
+
+def small_scenario(folder: Path, max_time_s: float = 6.0) -> Path:
+    """The T-junction with a small planner budget and a short run, as a file in ``folder``."""
+    text = scenarios.resolve("t_junction").read_text()
+    lines = [f"max_time_s = {max_time_s}" if ln.startswith("max_time_s") else ln for ln in text.splitlines()]
+    assert "[planner]" not in text
+    path = folder / "t_junction_small.toml"
+    path.write_text("\n".join(lines) + "\n\n[planner]\nmax_trials = 3\nnum_scenarios = 20\n")
+    return path
+
+
+def eval_cli(*args, timeout=240) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CPOD_")}
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return subprocess.run([sys.executable, "-m", "cpod_common.eval_cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, env=env)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory) -> Path:
+    return small_scenario(tmp_path_factory.mktemp("scenario"))
+
+
+@pytest.fixture(scope="module")
+def three_trials(small, tmp_path_factory) -> Path:
+    """3 trials of every mode, 2 jobs, seed 7."""
+    out = tmp_path_factory.mktemp("eval")
+    r = eval_cli("eval", "--scenario", str(small), "--modes", ",".join(MODES), "--trials", "3", "--jobs", "2",
+                 "--seed", "7", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "cpwo - cpod (paired)" in r.stdout
+    return out
+
+
+def test_csv_rows_columns_and_order(three_trials):
+    with open(three_trials / "trials.csv", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = list(reader)
+    assert tuple(header) == CSV_COLUMNS
+    assert [(r[1], int(r[2]), int(r[3])) for r in rows] == [(m, i, 7 + i) for m in MODES for i in range(3)]
+    typed = read_csv(three_trials / "trials.csv")
+    for r in typed:
+        assert r["scenario"] == "t_junction"
+        assert r["collisions"] >= 0 and r["v2v_bytes"] >= 0
+        assert math.isfinite(r["moc_m"])
+        assert 0.0 <= r["active_share"] <= 1.0
+    by_mode = {m: [r for r in typed if r["mode"] == m] for m in MODES}
+    assert all(r["v2v_bytes"] == 0 and r["active_share"] == 0.0 for r in by_mode["cpwo"])
+    assert all(r["v2v_bytes"] > 0 and r["active_share"] == 1.0 for r in by_mode["cpw"])
+    assert b"wall" not in (three_trials / "trials.csv").read_bytes()
+
+
+def test_summary_statistics(three_trials):
+    s = json.loads((three_trials / "summary.json").read_text())
+    rows = read_csv(three_trials / "trials.csv")
+    assert s["reference"] == "cpod" and list(s["modes"]) == list(MODES)
+    assert s["args"]["trials"] == 3 and s["args"]["seed"] == 7 and s["args"]["modes"] == list(MODES)
+    assert s["budget"]["planner"]["max_trials"] == 3 and s["budget"]["planner"]["num_scenarios"] == 20
+    for m in MODES:
+        e = s["modes"][m]
+        moc = [r["moc_m"] for r in rows if r["mode"] == m]
+        assert e["trials"] == 3 and e["moc_m"]["n"] == 3
+        assert e["moc_m"]["mean"] == pytest.approx(sum(moc) / 3)
+        lo, hi = e["moc_m"]["ci"]
+        assert lo <= e["moc_m"]["mean"] <= hi
+        assert e["v2v_bytes_total"] == sum(r["v2v_bytes"] for r in rows if r["mode"] == m)
+        assert e["collision_trials"] == sum(r["collisions"] > 0 for r in rows if r["mode"] == m)
+    assert set(s["paired_vs_reference"]) == {"cpwo", "cpw", "rule"}
+    ref = {r["trial"]: r for r in rows if r["mode"] == "cpod"}
+    diffs = [r["v2v_bytes"] - ref[r["trial"]]["v2v_bytes"] for r in rows if r["mode"] == "cpwo"]
+    assert s["paired_vs_reference"]["cpwo"]["v2v_bytes"]["mean"] == pytest.approx(sum(diffs) / 3)
+
+
+def test_mean_ci_and_paired_nan():
+    st = mean_ci([1.0, 2.0, 3.0, math.nan])
+    assert st["n"] == 3 and st["mean"] == 2.0
+    assert st["ci"] == pytest.approx([2.0 - 4.302652729911275 / math.sqrt(3), 2.0 + 4.302652729911275 / math.sqrt(3)])
+    assert mean_ci([math.nan])["mean"] is None and mean_ci([5.0])["ci"] == [None, None]
+    row = dict(scenario="x", collisions=0, time_to_goal_s=math.nan, active_share=0.0, v2v_bytes=0, seed=0)
+    rows = [{**row, "mode": "cpod", "trial": 0, "boc_m": 1.0, "moc_m": 1.0},
+            {**row, "mode": "cpod", "trial": 1, "boc_m": math.nan, "moc_m": 2.0},
+            {**row, "mode": "cpwo", "trial": 0, "boc_m": 3.0, "moc_m": 1.5},
+            {**row, "mode": "cpwo", "trial": 1, "boc_m": 4.0, "moc_m": 2.5}]
+    s = summarize(rows, ["cpod", "cpwo"])
+    assert s["paired_vs_reference"]["cpwo"]["boc_m"] == {"n": 1, "mean": 2.0, "std": None, "ci": [None, None]}
+    assert s["paired_vs_reference"]["cpwo"]["moc_m"]["mean"] == pytest.approx(0.5)
+
+
+def test_same_seed_same_csv_and_pairing(three_trials, small, tmp_path):
+    # again, serially this time: the CSV does not depend on the number of jobs
+    out = tmp_path / "again"
+    r = eval_cli("eval", "--scenario", str(small), "--modes", ",".join(MODES), "--trials", "3", "--jobs", "1",
+                 "--seed", "7", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == "" and r.stderr == ""
+    assert (out / "trials.csv").read_bytes() == (three_trials / "trials.csv").read_bytes()
+    for m in MODES:
+        for i in range(3):
+            assert (out / "traces" / f"{m}-{i}.json").read_bytes() == (three_trials / "traces" / f"{m}-{i}.json").read_bytes()
+    # pairing: trial i of every mode is the situation scenario.draw(7 + i)
+    sc = scenarios.load(small)
+    for i in range(3):
+        want = json.loads(json.dumps(initial_state(sc.draw(7 + i))))
+        for m in MODES:
+            trace = json.loads((three_trials / "traces" / f"{m}-{i}.json").read_text())
+            assert trace["seed"] == 7 + i and trace["mode"] == m
+            assert trace["initial"] == want
+    assert initial_state(sc.draw(7)) != initial_state(sc.draw(8))
+
+
+def test_figures_from_the_eval(three_trials):
+    pytest.importorskip("matplotlib")
+    r = eval_cli("report", str(three_trials), timeout=120)
+    assert r.returncode == 0, r.stderr
+    for name in ("fig6_boc_moc.png", "bytes_per_mode.png", "fig5_cpod-0.png"):
+        data = (three_trials / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_distributed_equals_in_process(three_trials, small, tmp_path):
+    out = tmp_path / "dist"
+    r = eval_cli("eval", "--scenario", str(small), "--modes", "cpod,cpwo", "--trials", "1", "--jobs", "2",
+                 "--seed", "7", "--out", str(out), "--distributed", "--quiet", timeout=300)
+    assert r.returncode == 0, r.stderr
+    dist = (out / "trials.csv").read_text().splitlines()
+    ref = (three_trials / "trials.csv").read_text().splitlines()
+    assert dist == [ref[0], ref[1], ref[4]]  # header, cpod trial 0, cpwo trial 0
+    assert not (out / "traces").exists()
+    for m in ("cpod", "cpwo"):  # each trial had its own run
+        res = json.loads((out / "runs" / f"{m}-0" / "results.json").read_text())
+        assert res["engine"] == "distributed" and res["mode"] == m and res["seed"] == 7
+    ids = {json.loads((out / "runs" / f"{m}-0" / "results.json").read_text())["run_id"] for m in ("cpod", "cpwo")}
+    assert len(ids) == 2
+
+
+@pytest.mark.parametrize("args, reason", [
+    (["--modes", "cpod,bogus"], "unknown mode 'bogus'"),
+    (["--modes", "cpod,cpod"], "repeated"),
+    (["--trials", "0"], "--trials"),
+    (["--trials", "-3"], "--trials"),
+    (["--jobs", "0"], "--jobs"),
+    (["--scenario", "no_such_scenario"], "unknown scenario"),
+    (["--scenario", "/nonexistent/x.toml"], "no such scenario file"),
+])
+def test_bad_arguments_exit_nonzero_with_one_line(args, reason, tmp_path, capsys):
+    from cpod_common import eval_cli as cli
+
+    try:
+        code = cli.main(["eval", "--out", str(tmp_path / "x"), *args])
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code != 0
+    assert reason in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_argument_from_the_command_line(tmp_path):
+    r = eval_cli("eval", "--modes", "cpod,warp", "--trials", "1", "--out", str(tmp_path / "x"), timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()] and "unknown mode 'warp'" in r.stderr
+
+
+def test_config_validation_raises():
+    with pytest.raises(EvalError, match="jobs"):
+        EvalConfig("t_junction", jobs=0).validate()
+    with pytest.raises(EvalError, match="modes"):
+        EvalConfig("t_junction", modes=()).validate()
+
+
+def test_progress_bar_line():
+    import io
+
+    from cpod_common.evaluation import Progress
+
+    buf = io.StringIO()
+    bar = Progress(4, enabled=True, stream=buf, width=8)
+    bar.start()
+    bar.update()
+    bar.update()
+    bar.close()
+    last = buf.getvalue().split("\r")[-1]
+    assert "2/4 trials" in last and "[####....]" in last and "/min" in last and "left" in last
+    assert buf.getvalue().endswith("\n")
+    quiet = io.StringIO()
+    Progress(4, enabled=False, stream=quiet).update()
+    assert quiet.getvalue() == ""
+    assert Progress.fmt_time(3725) == "1:02:05" and Progress.fmt_time(65) == "01:05"
