@@ -248,6 +248,8 @@ class CpodModel(BatchPOMDP):
         self._half_lengths = 0.5 * (self.lengths[None, :, None] + self.lengths[None, None, :])
         self._not_self = ~np.eye(self.m + 1, dtype=bool)[None]
         self._pairs = None
+        self._memo = None  # (states, random numbers, obstacle step) of the last call
+        self._next_memo = None  # (next states, their joint arrays and ego gaps) of the last step
         present = {ctx.ego_route} | {r for v in ctx.vehicles for r in v.routes}
         # only zones between routes that some modelled vehicle can be on matter to this decision
         self._zones = [(p, q, z) for (p, q), z in tables.zones.items() if p in present and q in present]
@@ -373,28 +375,8 @@ class CpodModel(BatchPOMDP):
         n = len(states)
         actions = np.asarray(actions)
         cpod, acc = split_action(actions if self.pinned is None else 3 * self.pinned + actions)
-        S, V, R = self._joint(states)
-        _, _, _, _, I, _ = self.columns(states)
-        u = _uniforms(np.asarray(random_numbers, dtype=float), 2 * self.m)
-        u_yield, u_noise = u[:, : self.m], u[:, self.m:]
-
+        S, V, R, I, a_o = self._obstacle_step(states, random_numbers)
         a_e = ego_command(acc, V[:, 0], self._ego_allowed(S[:, 0]), c)
-
-        # obstacles, paper Eq. (4)-(6)
-        a_o = np.zeros((n, self.m))
-        if self.m:
-            v_ref = self.tables.lookup(R[:, 1:], S[:, 1:])
-            target = SPEED_FACTOR[I] * v_ref
-            a_o = np.minimum(np.maximum(c.speed_gain * (target - V[:, 1:]), -c.brake), c.max_accel)
-            gap, v_lead = self._leader(S, V, R)
-            a_o = np.minimum(a_o, self._idm_brake(V[:, 1:], gap[:, 1:], v_lead[:, 1:]))
-            yields, stop = self._must_yield(S, V, R)
-            chance = (u_yield < c.p_yield) & (I != Intention.AGGRESSIVE) & yields[:, 1:]
-            a_stop = self._idm_brake(V[:, 1:], stop[:, 1:] - S[:, 1:], 0.0)
-            a_o = np.where(chance, np.minimum(a_o, a_stop), a_o)
-            a_o += (2.0 * u_noise - 1.0) * c.accel_noise
-            a_o = np.minimum(np.maximum(a_o, -c.brake - 2.0), c.max_accel)
-
         A = np.concatenate([a_e[:, None], a_o], axis=1)
         V1 = np.maximum(V + A * dt, 0.0)
         S1 = S + 0.5 * (V + V1) * dt
@@ -425,7 +407,40 @@ class CpodModel(BatchPOMDP):
         crash_cost = c.r_crash * (1.0 + c.crash_speed_weight * V1[:, 0] / c.v_max)
         reward = np.where(crash, crash_cost, reward) + np.where(goal, c.r_goal, 0.0)
         terminal = crash | goal
+        self._next_memo = (nxt, S1, V1, R, ahead)  # a rollout asks the default policy about nxt next
         return StepResult(nxt, reward, self._observe(V1, active), terminal)
+
+    def _obstacle_step(self, states, random_numbers):
+        """The joint state and every obstacle's acceleration, paper Eq. (4)-(6).
+
+        They depend on the state and the scenario's random numbers, not on the ego's action of this step, so
+        the solver's expansion, which steps the same particles under every action, computes them once: the
+        last result is kept with the very arrays it was computed from.
+        """
+        memo = self._memo
+        if memo is not None and memo[0] is states and memo[1] is random_numbers:
+            return memo[2]
+        c = self.cfg
+        S, V, R = self._joint(states)
+        I = self.columns(states)[4]
+        a_o = np.zeros((len(states), self.m))
+        if self.m:
+            u = _uniforms(np.asarray(random_numbers, dtype=float), 2 * self.m)
+            u_yield, u_noise = u[:, : self.m], u[:, self.m:]
+            v_ref = self.tables.lookup(R[:, 1:], S[:, 1:])
+            target = SPEED_FACTOR[I] * v_ref
+            a_o = np.minimum(np.maximum(c.speed_gain * (target - V[:, 1:]), -c.brake), c.max_accel)
+            gap, v_lead = self._leader(S, V, R)
+            a_o = np.minimum(a_o, self._idm_brake(V[:, 1:], gap[:, 1:], v_lead[:, 1:]))
+            yields, stop = self._must_yield(S, V, R)
+            chance = (u_yield < c.p_yield) & (I != Intention.AGGRESSIVE) & yields[:, 1:]
+            a_stop = self._idm_brake(V[:, 1:], stop[:, 1:] - S[:, 1:], 0.0)
+            a_o = np.where(chance, np.minimum(a_o, a_stop), a_o)
+            a_o += (2.0 * u_noise - 1.0) * c.accel_noise
+            a_o = np.minimum(np.maximum(a_o, -c.brake - 2.0), c.max_accel)
+        result = (S, V, R, I, a_o)
+        self._memo = (states, random_numbers, result)
+        return result
 
     def _ego_allowed(self, s_e):
         grid = self.ctx.ego_v_allowed
@@ -490,10 +505,14 @@ class CpodModel(BatchPOMDP):
         history (a valid lower bound). CPoD stays DEACTIVE: it never pays for bytes.
         """
         c = self.cfg
-        S, V, R = self._joint(states)
+        memo = self._next_memo
+        if memo is not None and memo[0] is states:
+            S, V, R, ahead = memo[1:]
+        else:
+            S, V, R = self._joint(states)
+            ahead = self._ego_gaps(S, R)[0] if self.m else None
         v0 = V[:, 0]
         if self.m:
-            ahead, _ = self._ego_gaps(S, R)
             j = np.argmin(ahead, axis=1)
             g0 = ahead[np.arange(len(S)), j]
             vl0 = V[np.arange(len(S)), j + 1]
