@@ -240,6 +240,20 @@ class Inbox:
     def stop(self) -> None:
         self.q.put(self.STOP)
 
+    def pump_until(self, ready: Callable[[], bool], deadline: float, handle: Callable, stopping) -> bool:
+        """Hand events to ``handle`` until ``ready()`` or ``deadline`` (``time.monotonic``); False on a timeout
+        or once ``stopping`` (a ``threading.Event``) is set."""
+        while not ready():
+            if stopping.is_set():
+                return False
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            ev = self.get(left)
+            if ev is not None:
+                handle(ev)
+        return True
+
 
 def install_stop_signals(inbox: Inbox) -> threading.Event:
     """SIGTERM and SIGINT queue a stop; the service then shuts down cleanly and exits 0."""

@@ -152,17 +152,7 @@ class VehicleNode:
 
     def wait_for(self, ready: Callable[[], bool], timeout: float) -> bool:
         """Handle events until ``ready()`` or the timeout [s]; False on a timeout or a stop."""
-        deadline = monotonic() + timeout
-        while not ready():
-            if self.stopping.is_set():
-                return False
-            left = deadline - monotonic()
-            if left <= 0:
-                return False
-            ev = self.inbox.get(left)
-            if ev is not None:
-                self.handle(ev)
-        return True
+        return self.inbox.pump_until(ready, monotonic() + timeout, self.handle, self.stopping)
 
     # ------------------------------------------------------------------ one tick
     def on_frame(self, frame: SensorFrame) -> None:

@@ -111,16 +111,8 @@ class WorldNode:
             log(SERVICE, f"ignored a bad {kind} message: {e}")
 
     def wait_for(self, ready, deadline: float) -> bool:
-        while not ready():
-            if self.stopping.is_set():
-                return False
-            left = deadline - monotonic()
-            if left <= 0:
-                return False
-            ev = self.inbox.get(left)
-            if ev is not None:
-                self.handle(ev)
-        return True
+        """Handle events until ``ready()`` or ``deadline`` (monotonic); False on a timeout or a stop."""
+        return self.inbox.pump_until(ready, deadline, self.handle, self.stopping)
 
     # ------------------------------------------------------------------ the run
     def required(self) -> set[tuple[str, str]]:
