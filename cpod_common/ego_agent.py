@@ -18,7 +18,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .belief_tracker import BeliefTracker
+from .belief_tracker import BeliefConfig, BeliefTracker
 from .cpod_model import (ACC_NAMES, ACTIVE, CPOD_NAMES, DEACTIVE, GRID, CpodConfig, CpodModel, EgoValueTable, ModelVehicle,
                          PlanningContext, RouteTables, ego_command, split_action)
 from .intention import Intention
@@ -50,11 +50,13 @@ class PlannerConfig:
     map_max_age_s: float = 0.5  # an IOV map older than this is ignored
     relevance_m: float = 100.0  # vehicles farther than this from the ego stay out of the model
     model: CpodConfig = field(default_factory=CpodConfig)
+    belief: BeliefConfig = field(default_factory=BeliefConfig)
 
     @classmethod
     def from_table(cls, table: dict) -> "PlannerConfig":
         table = dict(table)
         model = CpodConfig.from_table(table.pop("model", {}))
+        belief = _belief_config(table.pop("belief", {}))
         unknown = set(table) - set(cls.__dataclass_fields__)
         if unknown:
             raise ValueError(f"planner: unknown key {sorted(unknown)[0]!r}")
@@ -66,7 +68,19 @@ class PlannerConfig:
             kw[k] = int(v) if isinstance(default, int) or k == "max_trials" else float(v)
         if kw.get("max_trials", 1) is not None and kw.get("max_trials", 1) <= 0:
             kw["max_trials"] = None  # 0 in a file means: use the wall-time budget
-        return cls(model=model, **kw)
+        return cls(model=model, belief=belief, **kw)
+
+
+def _belief_config(table: dict) -> BeliefConfig:
+    """A scenario's ``[planner.belief]`` table over the tracker's defaults (numbers only; unknown keys are errors)."""
+    allowed = {"switch_prob", "relax_rate", "anticipation_s", "update_period_s", "max_accel_estimate"}
+    unknown = set(table) - allowed
+    if unknown:
+        raise ValueError(f"planner.belief: unknown key {sorted(unknown)[0]!r}")
+    for k, v in table.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+            raise ValueError(f"planner.belief.{k}: expected a non-negative number, got {v!r}")
+    return BeliefConfig(**{k: float(v) for k, v in table.items()})
 
 
 def ego_allowed_speeds(route, comfort_decel: float, length: float) -> np.ndarray:
@@ -97,7 +111,7 @@ class EgoAgent:
         self.allowed = ego_allowed_speeds(self.route, self.cfg.model.comfort_decel, self.tables.v_ref.shape[1] * GRID)
         self.ego_value = EgoValueTable.build(self.allowed, self.goal_s, self.cfg.model, self.cfg.discount,
                                              self.cfg.search_depth)
-        self.beliefs = BeliefTracker(self.context, self.vehicle_id)
+        self.beliefs = BeliefTracker(self.context, self.vehicle_id, self.cfg.belief)
         self.connected = {v.id for v in scenario.vehicles if v.connected and v.id != spec.id}
         self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
         self.tracker = PurePursuit()

@@ -362,6 +362,12 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
     if (t := top.table("planner")) is not None:
         planner = dict(t.data)  # validated by the planner's config, which owns those keys
         t.seen |= set(t.data)
+        from .ego_agent import PlannerConfig  # late: the planner imports this module
+
+        try:
+            PlannerConfig.from_table(planner)
+        except (ValueError, TypeError) as e:
+            raise ScenarioError(f"{file}: {e}") from None
 
     lanes = []
     for t in top.tables("lanes", required=True):

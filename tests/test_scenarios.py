@@ -35,6 +35,8 @@ def test_both_shipped_scenarios_load_and_are_listed():
         ('ahead_of = "ego"', 'ahead_of = "hidden"', "vehicles[1].start.ahead_of", "not a vehicle listed earlier"),
         ("uniform = [11.0, 16.0]", "uniform = [16.0, 11.0]", "vehicles[1].start.gap_m", "below the lower bound"),
         ('id = "ego"', 'id = "e/go"', "vehicles[0].id", "is not an id"),
+        ("[v2v]", "[planner.belief]\ntau = 1.0\n\n[v2v]", "planner.belief", "unknown key 'tau'"),
+        ("[v2v]", "[planner]\nmax_trials = \"many\"\n\n[v2v]", "planner.max_trials", "expected a number"),
     ],
 )
 def test_a_broken_file_names_the_file_the_field_and_the_problem(tmp_path, old, new, field, problem):
