@@ -45,6 +45,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from . import scenarios
+from .launcher import finite_or_null
 from .service_agents import EGO_MODES, PLANNER_MODES
 
 CSV_COLUMNS = ("scenario", "mode", "trial", "seed", "boc_m", "moc_m", "collisions", "time_to_goal_s",
@@ -344,7 +345,7 @@ def evaluate(cfg: EvalConfig, progress: bool = False) -> dict:
                        "distributed": cfg.distributed, "engine": "distributed" if cfg.distributed else "in-process"}
     summary["budget"] = {"planner": budget, "dt_s": scenario.sim.dt, "decision_period_s": scenario.sim.decision_period,
                          "max_time_s": scenario.sim.max_time}
-    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2, sort_keys=False) + "\n")
+    (out / "summary.json").write_text(json.dumps(finite_or_null(summary), indent=2, sort_keys=False) + "\n")
     return summary
 
 
@@ -425,20 +426,6 @@ def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
     return {"confidence": CONFIDENCE, "interval": "Student's t over the trials where the metric is defined",
             "reference": ref, "difference": f"mode - {ref}, paired by trial", "modes": per_mode,
             "paired_vs_reference": paired}
-
-
-def _json_safe(d):
-    if isinstance(d, dict):
-        return {k: _json_safe(v) for k, v in d.items()}
-    if isinstance(d, (list, tuple)):
-        return [_json_safe(v) for v in d]
-    if isinstance(d, float) and not math.isfinite(d):
-        return None
-    if isinstance(d, np.generic):
-        return _json_safe(d.item())
-    if isinstance(d, Path):
-        return str(d)
-    return d
 
 
 def default_jobs() -> int:

@@ -39,13 +39,18 @@ LOCAL_ZENOH_CONFIG = {  # written to the run folder and given to every local ser
 
 # ------------------------------------------------------------------------------------------ results.json
 def finite_or_null(d):
-    """JSON has no NaN: an undefined metric (say, no time to goal) is written as null."""
+    """Plain JSON values: an undefined metric (say, no time to goal) is written as null, as JSON has no NaN;
+    numpy scalars become Python numbers and paths strings."""
     if isinstance(d, dict):
         return {k: finite_or_null(v) for k, v in d.items()}
     if isinstance(d, (list, tuple)):
         return [finite_or_null(v) for v in d]
+    if hasattr(d, "item") and not isinstance(d, (str, bytes)) and getattr(d, "shape", None) == ():
+        return finite_or_null(d.item())  # a numpy scalar
     if isinstance(d, float) and not math.isfinite(d):
         return None
+    if isinstance(d, Path):
+        return str(d)
     return d
 
 
