@@ -20,7 +20,7 @@ import numpy as np
 
 from .belief_tracker import BeliefConfig, BeliefTracker
 from .cpod_model import (ACC_NAMES, ACTIVE, CPOD_NAMES, DEACTIVE, GRID, CpodConfig, CpodModel, EgoValueTable, ModelVehicle,
-                         PlanningContext, RouteTables, ego_command, split_action)
+                         PlanningContext, RouteTables, ego_command)
 from .intention import Intention
 from .iov import identify_iov
 from .kinematics import PurePursuit

@@ -13,7 +13,7 @@ The definitions:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 DECELERATE_BELOW = -0.5  # a commanded acceleration under this counts as DECELERATE [m/s²]
 
@@ -31,7 +31,6 @@ class RunRecorder:
     active_steps: int = 0
     decision_steps: int = 0
     v2v_bytes: int = 0
-    trace: list[dict] = field(default_factory=list)
 
     def observe_iov_map(self, tick: int, iov_map_ids) -> None:
         """Note the IOV's local map of this tick: the interaction begins when an obstacle is in it."""

@@ -7,7 +7,6 @@ import pytest
 from cpod_common.cpod_model import (ACCELERATE, ACTIVE, CONSTANT, DEACTIVE, DECELERATE, CpodConfig, CpodModel,
                                     EgoValueTable, ModelVehicle, PlanningContext, RouteTables, action_of)
 from cpod_common.ego_agent import ego_allowed_speeds
-from cpod_common.intention import Intention
 from cpod_common.road_context import RoadContext
 
 NORMAL = (0.0, 0.0, 1.0, 0.0)
