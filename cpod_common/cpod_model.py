@@ -259,7 +259,6 @@ class CpodModel(BatchPOMDP):
             off = tables.offset[r0[:, None], r0[None, :]][None]
             shared = tables.shared_q[r0[:, None], r0[None, :]][None]
             self._pairs = (off, shared)
-        c = self.cfg
 
     # ----------------------------------------------------------------- layout
     def columns(self, states):
@@ -421,7 +420,9 @@ class CpodModel(BatchPOMDP):
         if memo is not None and memo[0] is states and memo[1] is random_numbers:
             return memo[2]
         c = self.cfg
-        S, V, R = self._joint(states)
+        nxt_memo = self._next_memo
+        # in a rollout these states are the last step's result, whose joint arrays that step already made
+        S, V, R = nxt_memo[1:4] if nxt_memo is not None and nxt_memo[0] is states else self._joint(states)
         I = self.columns(states)[4]
         a_o = np.zeros((len(states), self.m))
         if self.m:

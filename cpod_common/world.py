@@ -31,6 +31,8 @@ class World:
         self.specs = {v.id: v for v in scenario.vehicles}
         self.routes = {v.id: scenario.network.routes[v.route] for v in scenario.vehicles}
         self.occluders = Occluders.from_polygons([b.polygon for b in scenario.network.buildings])
+        self._lengths = np.array([self.specs[v].length for v in self.ids])
+        self._widths = np.array([self.specs[v].width for v in self.ids])
         self.states: dict[str, CarState] = {}
         self.s: dict[str, float] = {}  # true arc length along each vehicle's route [m]
         for vid in self.ids:
@@ -54,8 +56,7 @@ class World:
             ids=self.ids,
             x=np.array([s.x for s in st]), y=np.array([s.y for s in st]),
             heading=np.array([s.heading for s in st]), speed=np.array([s.speed for s in st]),
-            length=np.array([self.specs[v].length for v in self.ids]),
-            width=np.array([self.specs[v].width for v in self.ids]),
+            length=self._lengths, width=self._widths,
         )
 
     def sensor_frames(self) -> dict[str, SensorFrame]:
