@@ -24,30 +24,11 @@ from pathlib import Path
 from . import eval_cli, scenarios
 from .keys import validate_run_id
 from .launcher import Launcher, RunLog, finite_or_null, local_services, recording_outcome
+from .transport import nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
 
 RUN_TIMEOUT_S = 600.0  # a local run that has not finished by then is stopped [s]
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {v}")
-    return v
-
-
-def _pos_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
 
 
 def _run_id(text: str) -> str:
@@ -65,10 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
     run.add_argument("--mode", choices=EGO_MODES, default=None,
                      help="the ego's decision mode (default: cpod once the planner is there, else driver)")
-    run.add_argument("--seed", type=_nonneg_int, default=0, help="selects the trial and seeds all noise")
+    run.add_argument("--seed", type=nonneg_int_arg, default=0, help="selects the trial and seeds all noise")
     run.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                      help="lockstep: deterministic, as fast as the services go; realtime: ticks on the wall clock")
-    run.add_argument("--tick-timeout-s", type=_pos_float, default=5.0,
+    run.add_argument("--tick-timeout-s", type=pos_float_arg, default=5.0,
                      help="lockstep: how long a tick waits for a vehicle before holding its last command [s]")
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<run_id>)")
     run.add_argument("--run-id", type=_run_id, default=None, help="the Zenoh namespace cpod/<run_id> (default: generated)")

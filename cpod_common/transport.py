@@ -78,6 +78,22 @@ def _pos_float(text: str, where: str) -> float:
     return v
 
 
+def arg_type(parse: Callable[[str, str], object]) -> Callable[[str], object]:
+    """One of this module's ``parse(text, where)`` checks as an argparse ``type=`` (argparse names the flag)."""
+
+    def convert(text: str):
+        try:
+            return parse(text, "value")
+        except UsageError as e:
+            raise argparse.ArgumentTypeError(str(e).removeprefix("value: ")) from None
+
+    return convert
+
+
+nonneg_int_arg = arg_type(_nonneg_int)
+pos_float_arg = arg_type(_pos_float)
+
+
 class ServiceParser(argparse.ArgumentParser):
     """argparse that exits 2 with one line naming the bad flag."""
 
