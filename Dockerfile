@@ -12,7 +12,7 @@ COPY services ./services
 COPY benchmarks ./benchmarks
 COPY scenarios ./scenarios
 # editable, so that the scenarios/ folder next to the package stays where cpod_common looks for it
-RUN pip install -e .
+RUN pip install -e . && python -m cpod_common.cpod_kernels  # compile the planner's kernels into the image
 
 # results land here; mount ./runs over it
 VOLUME ["/app/runs"]

@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[dev,plots]"
+	$(PY) -m cpod_common.cpod_kernels  # compile the planner's kernels once (~15 s), into numba's cache
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .intention import SPEED_FACTOR, Intention
+from . import cpod_kernels as kernels
 from .pomdp.model import BatchPOMDP, StepResult
 
 ACC_NAMES = ("ACCELERATE", "DECELERATE", "CONSTANT")
@@ -215,20 +216,6 @@ class PlanningContext:
     ego_value: EgoValueTable | None = None  # tightens the upper bound; None falls back to full speed
 
 
-def _uniforms(u: np.ndarray, n: int) -> np.ndarray:
-    """``(N, n)`` further uniforms per particle, derived deterministically from its one stream number.
-
-    Each column is a splitmix64 hash of the number's 53 bits and the column index, so the draws for the
-    different vehicles of one scenario are independent and the same scenario always gets the same ones.
-    """
-    x = (u * 2.0**53).astype(np.uint64)[:, None] + np.arange(1, n + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-    with np.errstate(over="ignore"):
-        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        x = x ^ (x >> np.uint64(31))
-    return (x >> np.uint64(11)).astype(np.float64) / 2.0**53
-
-
 class CpodModel(BatchPOMDP):
     """The CPoD POMDP of one decision, over the vehicles of the current extended map."""
 
@@ -244,24 +231,19 @@ class CpodModel(BatchPOMDP):
         self.state_dim = EGO_COLS + VEH_COLS * self.m
         self.state_dtype = np.float64
         self.coop = np.array([v.cooperative_only for v in ctx.vehicles], dtype=bool)
-        self.lengths = np.full(self.m + 1, self.cfg.ego_length)  # slot 0 is the ego
-        self._half_lengths = 0.5 * (self.lengths[None, :, None] + self.lengths[None, None, :])
-        self._not_self = ~np.eye(self.m + 1, dtype=bool)[None]
-        self._pairs = None
-        self._memo = None  # (states, random numbers, obstacle step) of the last call
-        self._next_memo = None  # (next states, their joint arrays and ego gaps) of the last step
         present = {ctx.ego_route} | {r for v in ctx.vehicles for r in v.routes}
         # only zones between routes that some modelled vehicle can be on matter to this decision
-        self._zones = [(p, q, z) for (p, q), z in tables.zones.items() if p in present and q in present]
-        self._obs_weights = 64 ** np.arange(min(self.m + 1, 10) - 1, -1, -1, dtype=np.int64)
-        if all(len(v.routes) == 1 for v in ctx.vehicles):
-            r0 = np.array([ctx.ego_route] + [v.routes[0] for v in ctx.vehicles])
-            off = tables.offset[r0[:, None], r0[None, :]][None]
-            shared = tables.shared_q[r0[:, None], r0[None, :]][None]
-            self._pairs = (off, shared)
+        zones = [(p, q, *z) for (p, q), z in sorted(tables.zones.items()) if p in present and q in present]
+        self._zone_rows = np.array(zones, dtype=np.float64).reshape(len(zones), 7)
+        self._iov = -1 if ctx.iov is None else int(ctx.iov)
+        self._params = np.array([getattr(self.cfg, name) for name in kernels.PARAM_NAMES], dtype=np.float64)
+        self._pin = -1 if pinned_cpod is None else int(pinned_cpod)
+        self._kernel_model = (self.m, ctx.ego_route, tables.v_ref, tables.offset, tables.shared_q, self._zone_rows,
+                              ctx.ego_v_allowed, SPEED_FACTOR, self.coop, self._iov, ctx.goal_s, self._params)
 
     # ----------------------------------------------------------------- layout
     def columns(self, states):
+        """The ego's ``(s, v)`` and every vehicle's ``s``, ``v``, intention and route as ``(N,)``/``(N, M)`` views."""
         m = self.m
         veh = states[:, EGO_COLS:].reshape(len(states), m, VEH_COLS)
         return states[:, 0], states[:, 1], veh[..., 0], veh[..., 1], veh[..., 2].astype(np.int64), veh[..., 3].astype(np.int64)
@@ -281,86 +263,7 @@ class CpodModel(BatchPOMDP):
             states[:, col + 3] = np.array(veh.routes)[choice]
         return states
 
-    # ----------------------------------------------------------------- geometry of the joint state
-    def _joint(self, states):
-        """All vehicles (ego at slot 0): arc lengths, speeds, route indices as (N, M+1) arrays."""
-        s_e, v_e, s, v, _, r = self.columns(states)
-        n = len(states)
-        S = np.concatenate([s_e[:, None], s], axis=1)
-        V = np.concatenate([v_e[:, None], v], axis=1)
-        R = np.concatenate([np.full((n, 1), self.ctx.ego_route), r], axis=1)
-        return S, V, R
-
-    def _pair_tables(self, R):
-        """Offsets and shared-part starts between every pair (i, j), ``(N|1, M+1, M+1)``.
-
-        When every vehicle has a single candidate route the tables are the same for all particles and are
-        built once; otherwise they are gathered per particle.
-        """
-        if self._pairs is not None:
-            return self._pairs
-        tab = self.tables
-        return tab.offset[R[:, :, None], R[:, None, :]], tab.shared_q[R[:, :, None], R[:, None, :]]
-
-    def _ahead_gaps(self, S, R):
-        """Bumper gap from every vehicle i to every vehicle j ahead of it on a shared path, inf elsewhere."""
-        off, shared = self._pair_tables(R)
-        s_j_on_i = S[:, None, :] + off  # s on i's route = s_j + off
-        valid = (S[:, None, :] >= shared) & (s_j_on_i > S[:, :, None]) & self._not_self
-        return np.where(valid, s_j_on_i - S[:, :, None] - self._half_lengths, np.inf)
-
-    def _ego_gaps(self, S, R):
-        """``(ahead, behind)``, each ``(N, M)``: the gap from the ego to each vehicle ahead of it on its path,
-        and from each vehicle to the ego where the ego is ahead on that vehicle's path (inf elsewhere)."""
-        off, shared = self._pair_tables(R)
-        se, sj = S[:, :1], S[:, 1:]
-        half = self._half_lengths[0, 0, 1:]
-        j_on_ego = sj + off[:, 0, 1:]
-        ahead = np.where((sj >= shared[:, 0, 1:]) & (j_on_ego > se), j_on_ego - se - half, np.inf)
-        ego_on_j = se + off[:, 1:, 0]
-        behind = np.where((se >= shared[:, 1:, 0]) & (ego_on_j > sj), ego_on_j - sj - half, np.inf)
-        return ahead, behind
-
-    def _leader(self, S, V, R):
-        gaps = self._ahead_gaps(S, R)
-        j = np.argmin(gaps, axis=2)
-        rows = np.arange(len(S))[:, None]
-        gap = gaps[rows, np.arange(S.shape[1])[None, :], j]
-        v_lead = V[rows, j]
-        return gap, v_lead
-
-    def _must_yield(self, S, V, R):
-        """(N, M+1) bool: vehicle i faces a priority vehicle that reaches their zone before i clears it."""
-        c = self.cfg
-        n, k = S.shape
-        out = np.zeros((n, k), dtype=bool)
-        stop = np.full((n, k), np.inf)
-        for p, q, (enter_p, exit_p, enter_q, exit_q, p_yields) in self._zones:
-            if not p_yields:
-                continue
-            on_p = R == p
-            on_q = R == q
-            if not on_p.any() or not on_q.any():
-                continue
-            # i on p before its stop point; j on q approaching or inside its zone
-            stop_i = enter_p - 1.0 - 0.5 * self.lengths[None, :]
-            before = on_p & (S < stop_i + 0.5)
-            t_clear = _time_to_cover(exit_p - S + 0.5 * self.lengths[None, :], V, c.max_accel)
-            eta_j = np.maximum(enter_q - S, 0.0) / np.maximum(V, 0.5)
-            approaching = on_q & (S < exit_q + 0.5 * self.lengths[None, :]) & (enter_q - S < 80.0)
-            # any j approaching in time, per particle, against every i
-            conflict = approaching[:, None, :] & (eta_j[:, None, :] < (t_clear[:, :, None] + c.yield_margin_s))
-            hit = before & conflict.any(axis=2)
-            out |= hit
-            stop = np.where(hit, np.minimum(stop, stop_i), stop)
-        return out, stop
-
-    def _idm_brake(self, v, gap, v_lead):
-        c = self.cfg
-        desired = c.min_gap + np.maximum(0.0, v * c.time_headway + v * (v - v_lead) / (2.0 * np.sqrt(c.max_accel * c.brake)))
-        return c.max_accel * (1.0 - (desired / np.maximum(gap, 0.1)) ** 2)
-
-    # ----------------------------------------------------------------- dynamics
+    # ----------------------------------------------------------------- dynamics (compiled: cpod_kernels)
     def step(self, states, action, random_numbers):
         return self.step_mixed(states, np.full(len(states), action, dtype=np.int64), random_numbers)
 
@@ -370,104 +273,9 @@ class CpodModel(BatchPOMDP):
         return int(cpod), int(acc)
 
     def step_mixed(self, states, actions, random_numbers):
-        c, dt = self.cfg, self.cfg.step_s
-        n = len(states)
-        actions = np.asarray(actions)
-        cpod, acc = split_action(actions if self.pinned is None else 3 * self.pinned + actions)
-        S, V, R, I, a_o = self._obstacle_step(states, random_numbers)
-        a_e = ego_command(acc, V[:, 0], self._ego_allowed(S[:, 0]), c)
-        A = np.concatenate([a_e[:, None], a_o], axis=1)
-        V1 = np.maximum(V + A * dt, 0.0)
-        S1 = S + 0.5 * (V + V1) * dt
-        nxt = np.empty_like(states)
-        nxt[:, 0], nxt[:, 1] = S1[:, 0], V1[:, 0]
-        if self.m:
-            veh = nxt[:, EGO_COLS:].reshape(n, self.m, VEH_COLS)
-            veh[..., 0], veh[..., 1] = S1[:, 1:], V1[:, 1:]
-            old = states[:, EGO_COLS:].reshape(n, self.m, VEH_COLS)
-            veh[..., 2], veh[..., 3] = old[..., 2], old[..., 3]
-
-        # rewards, paper §IV-B-5
-        ahead, behind = self._ego_gaps(S1, R) if self.m else (np.full((n, 0), np.inf),) * 2
-        crash = self._ego_crash(S1, R, ahead, behind)
-        goal = (S1[:, 0] >= self.ctx.goal_s) & ~crash
-        reward = c.k_speed * V1[:, 0] / c.v_max + np.where(acc != CONSTANT, c.r_action, 0.0)
-        active = cpod == ACTIVE
-        reward += np.where(active, c.r_comm, 0.0)
-        if self.ctx.iov is not None:
-            k = self.ctx.iov
-            iov_not_normal = I[:, k] != Intention.NORMAL
-            gaps = ahead[:, k]
-            closing = V1[:, 0] - V1[:, k + 1]
-            ttc = np.where(closing > 1e-3, gaps / np.maximum(closing, 1e-3), np.inf)
-            reward += np.where(active & iov_not_normal, c.r_intention, 0.0)
-            reward += np.where(active & (ttc < c.ttc_threshold_s), c.r_ttc, 0.0)
-        # a crash costs more the faster the ego goes, so that braking still pays when one cannot be avoided
-        crash_cost = c.r_crash * (1.0 + c.crash_speed_weight * V1[:, 0] / c.v_max)
-        reward = np.where(crash, crash_cost, reward) + np.where(goal, c.r_goal, 0.0)
-        terminal = crash | goal
-        self._next_memo = (nxt, S1, V1, R, ahead)  # a rollout asks the default policy about nxt next
-        return StepResult(nxt, reward, self._observe(V1, active), terminal)
-
-    def _obstacle_step(self, states, random_numbers):
-        """The joint state and every obstacle's acceleration, paper Eq. (4)-(6).
-
-        They depend on the state and the scenario's random numbers, not on the ego's action of this step, so
-        the solver's expansion, which steps the same particles under every action, computes them once: the
-        last result is kept with the very arrays it was computed from.
-        """
-        memo = self._memo
-        if memo is not None and memo[0] is states and memo[1] is random_numbers:
-            return memo[2]
-        c = self.cfg
-        nxt_memo = self._next_memo
-        # in a rollout these states are the last step's result, whose joint arrays that step already made
-        S, V, R = nxt_memo[1:4] if nxt_memo is not None and nxt_memo[0] is states else self._joint(states)
-        I = self.columns(states)[4]
-        a_o = np.zeros((len(states), self.m))
-        if self.m:
-            u = _uniforms(np.asarray(random_numbers, dtype=float), 2 * self.m)
-            u_yield, u_noise = u[:, : self.m], u[:, self.m:]
-            v_ref = self.tables.lookup(R[:, 1:], S[:, 1:])
-            target = SPEED_FACTOR[I] * v_ref
-            a_o = np.minimum(np.maximum(c.speed_gain * (target - V[:, 1:]), -c.brake), c.max_accel)
-            gap, v_lead = self._leader(S, V, R)
-            a_o = np.minimum(a_o, self._idm_brake(V[:, 1:], gap[:, 1:], v_lead[:, 1:]))
-            yields, stop = self._must_yield(S, V, R)
-            chance = (u_yield < c.p_yield) & (I != Intention.AGGRESSIVE) & yields[:, 1:]
-            a_stop = self._idm_brake(V[:, 1:], stop[:, 1:] - S[:, 1:], 0.0)
-            a_o = np.where(chance, np.minimum(a_o, a_stop), a_o)
-            a_o += (2.0 * u_noise - 1.0) * c.accel_noise
-            a_o = np.minimum(np.maximum(a_o, -c.brake - 2.0), c.max_accel)
-        result = (S, V, R, I, a_o)
-        self._memo = (states, random_numbers, result)
-        return result
-
-    def _ego_allowed(self, s_e):
-        grid = self.ctx.ego_v_allowed
-        return grid[np.minimum((s_e * (1.0 / GRID)).astype(np.int64), len(grid) - 1)]  # s >= 0
-
-    def _ego_crash(self, S, R, ahead, behind):
-        """The ego comes within ``crash_margin`` of a vehicle ahead on its path, is hit from behind, or shares
-        a conflict zone with another vehicle. The margin covers what the ego's noisy estimates cannot."""
-        crash = (ahead < self.cfg.crash_margin).any(axis=1) | (behind < 0.0).any(axis=1)
-        ego_route = self.ctx.ego_route
-        for p, q, (enter_p, exit_p, enter_q, exit_q, _) in self._zones:
-            if p != ego_route:
-                continue
-            ego_in = (S[:, 0] > enter_p) & (S[:, 0] < exit_p)
-            other_in = (R[:, 1:] == q) & (S[:, 1:] > enter_q) & (S[:, 1:] < exit_q)
-            crash |= ego_in & other_in.any(axis=1)
-        return crash
-
-    def _observe(self, V, active):
-        """Binned speeds; cooperative-only vehicles are seen only after an ACTIVE step."""
-        bins = np.minimum(V * (1.0 / self.cfg.speed_bin), 62.0).astype(np.int64)  # V >= 0
-        if self.m:
-            hidden = self.coop[None, :] & ~active[:, None]
-            bins[:, 1:] = np.where(hidden, 63, bins[:, 1:])
-        key = bins[:, : len(self._obs_weights)] @ self._obs_weights  # 6 bits a vehicle: at most 10 fit an int64
-        return key * 2 + active
+        return StepResult(*kernels.step_batch(
+            states, np.asarray(actions, dtype=np.int64), self._pin, np.asarray(random_numbers, dtype=np.float64),
+            *self._kernel_model))
 
     def observation_likelihood(self, next_states, action, obs_key):
         raise NotImplementedError("the ego's beliefs come from the BeliefTracker (paper Eq. 7), "
@@ -503,50 +311,19 @@ class CpodModel(BatchPOMDP):
         """A cautious driver: brake for what is ahead or for a priority vehicle, else follow the limit.
 
         Each particle votes; every group then takes its weighted majority, so the action depends only on the
-        history (a valid lower bound). CPoD stays DEACTIVE: it never pays for bytes.
+        history (a valid lower bound). CPoD stays DEACTIVE: it never pays for bytes. With cpod unpinned,
+        action == acc means DEACTIVE; pinned, the pin applies.
         """
-        c = self.cfg
-        memo = self._next_memo
-        if memo is not None and memo[0] is states:
-            S, V, R, ahead = memo[1:]
-        else:
-            S, V, R = self._joint(states)
-            ahead = self._ego_gaps(S, R)[0] if self.m else None
-        v0 = V[:, 0]
-        if self.m:
-            j = np.argmin(ahead, axis=1)
-            g0 = ahead[np.arange(len(S)), j]
-            vl0 = V[np.arange(len(S)), j + 1]
-        else:
-            g0, vl0 = np.full(len(S), np.inf), v0
-        desired = c.min_gap + v0 * c.time_headway
-        closing = v0 - vl0
-        ttc = np.where(closing > 1e-3, g0 / np.maximum(closing, 1e-3), np.inf)
-        brake_dist = v0**2 / (2.0 * abs(c.decel))
-        ego_stop = self._ego_stop_point(S, V, R)
-        must_stop = ego_stop - S[:, 0] < brake_dist + v0 * c.step_s + 1.0
-        decel = (g0 < desired) | (ttc < 3.0) | must_stop
-        v_allow = self._ego_allowed(S[:, 0])
-        accel = ~decel & (v0 < v_allow - 0.5) & (g0 > 1.5 * desired + 5.0)
-        vote = np.where(decel, DECELERATE, np.where(accel, ACCELERATE, CONSTANT))
-        if len(np.unique(groups)) < len(groups):
-            vote = _group_majority(vote, groups, weights, 3)
-        return vote  # with cpod unpinned, action == acc means DEACTIVE; pinned, the pin applies
+        return kernels.default_votes(states, np.asarray(groups, dtype=np.int64), np.asarray(weights, dtype=np.float64),
+                                     self.m, self.ctx.ego_route, self.tables.offset, self.tables.shared_q,
+                                     self._zone_rows, self.ctx.ego_v_allowed, self._params)
 
-    def _ego_stop_point(self, S, V, R):
-        """Where the ego must stop to give way at its next conflict zone (inf when the way is clear)."""
-        out = np.full(len(S), np.inf)
-        ego_route = self.ctx.ego_route
-        for p, q, (enter_p, exit_p, enter_q, exit_q, p_yields) in self._zones:
-            if p != ego_route or not p_yields:
-                continue
-            stop = enter_p - 1.0 - 0.5 * self.cfg.ego_length
-            t_clear = _time_to_cover(exit_p - S[:, 0] + 0.5 * self.cfg.ego_length, V[:, 0], self.cfg.accel)
-            on_q = (R[:, 1:] == q) & (S[:, 1:] < exit_q + 2.5) & (enter_q - S[:, 1:] < 80.0)
-            eta = np.maximum(enter_q - S[:, 1:], 0.0) / np.maximum(V[:, 1:], 0.5)
-            danger = (on_q & (eta < t_clear[:, None] + self.cfg.yield_margin_s)).any(axis=1) & (S[:, 0] < stop + 0.5)
-            out = np.where(danger, np.minimum(out, stop), out)
-        return out
+    def rollout(self, states, groups, weights, random_numbers):
+        """:meth:`default_action` rolled out for ``len(random_numbers)`` steps and closed by :meth:`tail_value`,
+        in one compiled call (the solver's protocol hook; the same values as its generic rollout)."""
+        return kernels.rollouts(states, np.asarray(groups, dtype=np.int64), np.asarray(weights, dtype=np.float64),
+                                np.asarray(random_numbers, dtype=np.float64), self.discount, self._pin,
+                                *self._kernel_model)
 
     # ----------------------------------------------------------------- unused by the ego (beliefs come from the tracker)
     def initial_belief(self, rng):
@@ -568,20 +345,3 @@ def ego_command(acc, v, v_allowed, cfg: CpodConfig, dt: float | None = None):
     a = np.where(acc == ACCELERATE, cfg.accel, np.where(acc == DECELERATE, cfg.decel, 0.0))
     over = v + a * dt > v_allowed
     return np.where(over & (acc != DECELERATE), np.maximum((v_allowed - v) / dt, -cfg.comfort_decel), a)
-
-
-def _time_to_cover(distance, v, accel):
-    """Time [s] to cover ``distance`` [m] from speed ``v`` accelerating at ``accel`` (no speed cap)."""
-    d = np.maximum(distance, 0.0)
-    return (np.sqrt(v**2 + 2.0 * accel * d) - v) / accel
-
-
-def _group_majority(vote: np.ndarray, groups: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
-    """Each group's weighted-majority choice among ``n`` options, broadcast back to its particles."""
-    g = np.unique(groups, return_inverse=True)[1]
-    tally = np.zeros((g.max() + 1, n))
-    np.add.at(tally, (g, vote), weights)
-    # ties go to the most cautious option: DECELERATE (1) before CONSTANT (2) before ACCELERATE (0)
-    order = np.array([DECELERATE, CONSTANT, ACCELERATE])
-    best = order[np.argmax(tally[:, order], axis=1)]
-    return best[g]

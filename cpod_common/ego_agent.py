@@ -18,6 +18,7 @@ from typing import Mapping
 
 import numpy as np
 
+from . import cpod_kernels
 from .belief_tracker import BeliefConfig, BeliefTracker
 from .cpod_model import (ACC_NAMES, ACTIVE, CPOD_NAMES, DEACTIVE, GRID, CpodConfig, CpodModel, EgoValueTable, ModelVehicle,
                          PlanningContext, RouteTables, ego_command)
@@ -112,6 +113,7 @@ class EgoAgent:
         self.ego_value = EgoValueTable.build(self.allowed, self.goal_s, self.cfg.model, self.cfg.discount,
                                              self.cfg.search_depth)
         self.beliefs = BeliefTracker(self.context, self.vehicle_id, self.cfg.belief)
+        cpod_kernels.warm_up()  # once per process: the compiled model loads now, not at the first decision
         self.connected = {v.id for v in scenario.vehicles if v.connected and v.id != spec.id}
         self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
         self.tracker = PurePursuit()

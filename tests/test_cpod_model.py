@@ -103,3 +103,26 @@ def test_a_pinned_mode_offers_three_accelerations_and_keeps_its_cpod(setting):
     r_off = make_model(setting, [("iov", "minor_to_east", 106.0, 4.5, NORMAL, False)]).step(
         states, action_of(DEACTIVE, CONSTANT), np.full(5, 0.3)).rewards
     np.testing.assert_allclose(r_on - r_off, CpodConfig().r_comm)  # NORMAL IOV, no TTC: only the cost
+
+
+@pytest.mark.parametrize("pinned", [None, ACTIVE])
+def test_the_compiled_rollout_equals_the_solvers_generic_rollout(setting, pinned):
+    """The model's one-call rollout (the solver's hook) must give the generic loop's values and first actions,
+    observation splits and terminal stops included."""
+    from cpod_common.pomdp.despot import Despot, DespotConfig
+
+    m = make_model(setting, [("iov", "minor_to_east", 100.0, 6.0, (0.25, 0.25, 0.25, 0.25), False),
+                             ("hidden", "main_east", 110.0, 9.0, (0.25, 0.25, 0.25, 0.25), True)],
+                   pinned=pinned, ego_s=92.0, ego_v=7.0)
+    rng = np.random.default_rng(3)
+    states = m.initial_particles(90, rng)
+    solver = Despot(m, DespotConfig(num_scenarios=90, search_depth=20, max_policy_sim_len=8, max_trials=1, seed=5))
+    solver.search_particles(states)  # sets up the scenario streams
+    sid = np.arange(90)
+    counts, starts = [30, 60], np.array([0, 30])
+    fused = solver._rollout(states, sid, counts, starts, 2)
+    m.rollout = lambda *args: None  # the protocol's default: the solver rolls out step by step
+    generic = solver._rollout(states, sid, counts, starts, 2)
+    np.testing.assert_array_equal(fused[0], generic[0])
+    np.testing.assert_array_equal(fused[1], generic[1])
+    assert (fused[0] < -100).any() and (fused[0] > -100).any()  # some rollouts crash, some do not

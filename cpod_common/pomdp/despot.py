@@ -440,19 +440,25 @@ class Despot:
         shares one history (reference ``DefaultPolicy::RecursiveValue``).
         Rollouts stop at depth D, after ``max_policy_sim_len`` (or the model's
         ``max_rollout_steps``) steps, where ``tail_value`` closes them.  Returns per-particle discounted
-        values relative to ``depth`` and each node's first action.
+        values relative to ``depth`` and each node's first action. A model's :meth:`~BatchPOMDP.rollout` hook,
+        when it has one, does the whole loop in one call.
         """
         model = self.model
         gamma = self.gamma
         n = len(states)
-        values = np.zeros(n)
         horizon = min(self.config.search_depth - depth, self.config.max_policy_sim_len,
                       model.max_rollout_steps or self.config.max_policy_sim_len)
+        groups = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
+        w = self._w[sid]
+        streams = self._streams[depth:depth + horizon][:, sid] if horizon > 0 else np.empty((0, n))
+        fused = model.rollout(states, groups, w, streams)
+        if fused is not None:
+            values, acts = fused
+            return values, np.asarray(acts)[starts]
+        values = np.zeros(n)
         first_actions = None
         idx = np.arange(n)
-        groups = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
         disc = 1.0
-        w = self._w[sid]
         num_groups = len(counts)
         for t in range(horizon):
             acts = model.default_action(states, groups, w)

@@ -151,6 +151,20 @@ class BatchPOMDP(ABC):
         weights: ``(N,)`` scenario weights (sum over a group = its probability).
         """
 
+    def rollout(self, states: np.ndarray, groups: np.ndarray, weights: np.ndarray,
+                random_numbers: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Optional: all default-policy rollouts in one call, or ``None`` (the default) for the solver's own.
+
+        random_numbers: ``(T, N)``, the scenario streams of the T steps to roll out.
+        Returns ``(values (N,), first_actions (N,))``: each particle's discounted
+        rollout value (``tail_value`` closing it after T steps; a particle stops
+        at a terminal step) and the action its group took first.  It must equal
+        the solver's generic rollout of :meth:`default_action`, :meth:`step_mixed`
+        and :meth:`tail_value`, including the split of groups by observation
+        after each step; a model implements it only to make that loop cheap.
+        """
+        return None
+
     @abstractmethod
     def tail_value(self, states: np.ndarray) -> np.ndarray:
         """Pessimistic value where a rollout is cut off, ``(N,)`` float64.

@@ -1,0 +1,386 @@
+"""Compiled per-particle kernels of the CPoD POMDP: the transition, rewards, observation and default policy.
+
+The model's arithmetic is a few dozen small operations per vehicle pair. As numpy calls over batches of ~35
+particles, each operation cost more in call overhead than in arithmetic (about 0.25 ms a step, 0.3 s a
+decision). numba compiles these loops once per machine (``cache=True`` keeps the machine code under
+``__pycache__``; the first compile takes ~10 s, loading it ~0.5 s, see :func:`warm_up`), and a step of 100
+particles then takes tens of microseconds, with the same numbers as the numpy code to the last bit.
+:class:`~cpod_common.cpod_model.CpodModel` documents the model; this module only evaluates it.
+
+Layout (see ``cpod_model``): a particle row is ``[s_ego, v_ego, (s, v, intention, route) × M]``. Joint index 0
+is the ego, ``1 + j`` is vehicle ``j``. Every vehicle has the ego's length ``L`` (the planner does not know
+the others' sizes). Constants come in a float array ``P`` indexed by the ``P_*`` names below; zones in a
+``(Z, 7)`` array of rows ``(p, q, enter_p, exit_p, enter_q, exit_q, p_must_yield)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .intention import Intention
+
+# the CpodConfig fields in P, in this order (CpodModel builds P from them)
+PARAM_NAMES = ("step_s", "accel", "decel", "comfort_decel", "ego_length", "crash_margin", "r_goal", "r_crash",
+               "crash_speed_weight", "r_action", "k_speed", "v_max", "r_comm", "r_intention", "r_ttc",
+               "ttc_threshold_s", "p_yield", "speed_gain", "max_accel", "brake", "min_gap", "time_headway",
+               "yield_margin_s", "accel_noise", "speed_bin")
+(P_DT, P_ACCEL, P_DECEL, P_COMFORT, P_LEN, P_CRASH_MARGIN, P_R_GOAL, P_R_CRASH, P_CRASH_SPEED, P_R_ACTION, P_K_SPEED,
+ P_V_MAX, P_R_COMM, P_R_INTENTION, P_R_TTC, P_TTC, P_P_YIELD, P_GAIN, P_MAX_ACCEL, P_BRAKE, P_MIN_GAP, P_HEADWAY,
+ P_YIELD_MARGIN, P_NOISE, P_SPEED_BIN) = range(len(PARAM_NAMES))
+
+ACCELERATE, DECELERATE, CONSTANT = 0, 1, 2
+NORMAL = int(Intention.NORMAL)
+AGGRESSIVE = int(Intention.AGGRESSIVE)
+GRID_INV = 2.0  # 1 / cpod_model.GRID
+APPROACH_M = 80.0  # a vehicle farther than this from a zone does not count as approaching it [m]
+MAX_OBS_SLOTS = 10  # 6 bits a vehicle: at most 10 speeds fit an int64 key
+TWO53 = 9007199254740992.0  # 2**53
+INF = np.inf
+
+# numpy's error model (a division by zero gives inf or nan, as in the numpy code it replaced), cached on disk
+compiled = njit(cache=True, error_model="numpy")
+inlined = njit(cache=True, error_model="numpy", inline="always")  # small helpers, folded into their callers
+
+
+@inlined
+def _uniform(u, col):
+    """The ``col``-th further uniform of a particle whose stream number is ``u``: a splitmix64 hash of its 53
+    bits and the column (1-based), so every vehicle's draws are independent and fixed by the scenario."""
+    x = np.uint64(u * TWO53) + np.uint64(col) * np.uint64(0x9E3779B97F4A7C15)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    x = x ^ (x >> np.uint64(31))
+    return np.float64(x >> np.uint64(11)) / TWO53
+
+
+@inlined
+def _time_to_cover(distance, v, accel):
+    d = max(distance, 0.0)
+    return (math.sqrt(v * v + 2.0 * accel * d) - v) / accel
+
+
+@inlined
+def _idm(v, gap, v_lead, P):
+    desired = P[P_MIN_GAP] + max(0.0, v * P[P_HEADWAY] + v * (v - v_lead) / (2.0 * math.sqrt(P[P_MAX_ACCEL] * P[P_BRAKE])))
+    x = desired / max(gap, 0.1)
+    return P[P_MAX_ACCEL] * (1.0 - x * x)
+
+
+@inlined
+def _gap_on(i, k, S, R, offset, shared, L):
+    """Bumper gap from joint vehicle ``i`` to ``k`` where ``k`` is ahead of it on a shared path, else inf."""
+    s_on = S[k] + offset[R[i], R[k]]
+    if S[k] >= shared[R[i], R[k]] and s_on > S[i]:
+        return s_on - S[i] - L
+    return INF
+
+
+@inlined
+def _load(row, m, ego_route, S, V, R, I):
+    S[0] = row[0]
+    V[0] = row[1]
+    R[0] = ego_route
+    for j in range(m):
+        c = 2 + 4 * j
+        S[j + 1] = row[c]
+        V[j + 1] = row[c + 1]
+        I[j + 1] = np.int64(row[c + 2])
+        R[j + 1] = np.int64(row[c + 3])
+
+
+@inlined
+def _allowed_at(allowed, s):
+    return allowed[min(np.int64(s * GRID_INV), len(allowed) - 1)]
+
+
+@compiled
+def _scratch(k1):
+    """Work arrays of one joint state (S, V, R, I, A, S1, V1; M + 1 each), allocated once per kernel call."""
+    return (np.empty(k1), np.empty(k1), np.empty(k1, dtype=np.int64), np.zeros(k1, dtype=np.int64), np.empty(k1),
+            np.empty(k1), np.empty(k1))
+
+
+@inlined
+def _step_one(row, out, a_cpod, a_acc, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop,
+              iov, goal_s, P, work):
+    """One particle ``row`` under ``(a_cpod, a_acc)``: writes the next state into ``out``; returns
+    ``(reward, obs_key, terminal)``."""
+    S, V, R, I, A, S1, V1 = work
+    k1 = m + 1
+    dt, L = P[P_DT], P[P_LEN]
+    g_max = v_ref.shape[1] - 1
+    nz = zones.shape[0]
+    _load(row, m, ego_route, S, V, R, I)
+    # obstacles, paper Eq. (4)-(6): intention speed, IDM to the leader, yielding with probability p_yield
+    for j in range(1, k1):
+        target = speed_factor[I[j]] * v_ref[R[j], min(np.int64(S[j] * GRID_INV), g_max)]
+        a = min(max(P[P_GAIN] * (target - V[j]), -P[P_BRAKE]), P[P_MAX_ACCEL])
+        best, lead = INF, 0
+        for k in range(k1):
+            if k != j:
+                g = _gap_on(j, k, S, R, offset, shared, L)
+                if g < best:
+                    best, lead = g, k
+        a = min(a, _idm(V[j], best, V[lead], P))
+        if I[j] != AGGRESSIVE and _uniform(u, j) < P[P_P_YIELD]:
+            stop = INF
+            for z in range(nz):
+                if zones[z, 6] == 0.0 or R[j] != np.int64(zones[z, 0]):
+                    continue
+                stop_z = zones[z, 2] - 1.0 - 0.5 * L
+                if not S[j] < stop_z + 0.5:
+                    continue
+                t_clear = _time_to_cover(zones[z, 3] - S[j] + 0.5 * L, V[j], P[P_MAX_ACCEL])
+                q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
+                for k in range(k1):
+                    if R[k] == q and S[k] < exit_q + 0.5 * L and enter_q - S[k] < APPROACH_M:
+                        if max(enter_q - S[k], 0.0) / max(V[k], 0.5) < t_clear + P[P_YIELD_MARGIN]:
+                            stop = min(stop, stop_z)
+                            break
+            if stop < INF:
+                a = min(a, _idm(V[j], stop - S[j], 0.0, P))
+        a += (2.0 * _uniform(u, m + j) - 1.0) * P[P_NOISE]
+        A[j] = min(max(a, -P[P_BRAKE] - 2.0), P[P_MAX_ACCEL])
+    # the ego through its speed governor
+    a = P[P_ACCEL] if a_acc == ACCELERATE else (P[P_DECEL] if a_acc == DECELERATE else 0.0)
+    limit = _allowed_at(allowed, S[0])
+    if a_acc != DECELERATE and V[0] + a * dt > limit:
+        a = max((limit - V[0]) / dt, -P[P_COMFORT])
+    A[0] = a
+    for j in range(k1):
+        V1[j] = max(V[j] + A[j] * dt, 0.0)
+        S1[j] = S[j] + 0.5 * (V[j] + V1[j]) * dt
+    out[0] = S1[0]
+    out[1] = V1[0]
+    for j in range(m):
+        c = 2 + 4 * j
+        out[c] = S1[j + 1]
+        out[c + 1] = V1[j + 1]
+        out[c + 2] = row[c + 2]
+        out[c + 3] = row[c + 3]
+    # rewards, paper §IV-B-5
+    crash = False
+    iov_gap = INF
+    for j in range(1, k1):
+        g = _gap_on(0, j, S1, R, offset, shared, L)
+        if j == iov + 1:
+            iov_gap = g
+        if g < P[P_CRASH_MARGIN] or _gap_on(j, 0, S1, R, offset, shared, L) < 0.0:
+            crash = True
+    for z in range(nz):
+        if np.int64(zones[z, 0]) != ego_route or not (zones[z, 2] < S1[0] < zones[z, 3]):
+            continue
+        q = np.int64(zones[z, 1])
+        for j in range(1, k1):
+            if R[j] == q and zones[z, 4] < S1[j] < zones[z, 5]:
+                crash = True
+    goal = S1[0] >= goal_s and not crash
+    active = a_cpod == 1
+    r = P[P_K_SPEED] * V1[0] / P[P_V_MAX] + (P[P_R_ACTION] if a_acc != CONSTANT else 0.0)
+    r += P[P_R_COMM] if active else 0.0
+    if iov >= 0:
+        closing = V1[0] - V1[iov + 1]
+        ttc = iov_gap / max(closing, 1e-3) if closing > 1e-3 else INF
+        r += P[P_R_INTENTION] if (active and I[iov + 1] != NORMAL) else 0.0
+        r += P[P_R_TTC] if (active and ttc < P[P_TTC]) else 0.0
+    if crash:  # a crash costs more the faster the ego goes, so that braking pays even when it is certain
+        r = P[P_R_CRASH] * (1.0 + P[P_CRASH_SPEED] * V1[0] / P[P_V_MAX])
+    if goal:
+        r += P[P_R_GOAL]
+    # binned speeds; cooperative-only vehicles are seen only after an ACTIVE step
+    key = np.int64(0)
+    for j in range(min(k1, MAX_OBS_SLOTS)):
+        b = np.int64(min(V1[j] * (1.0 / P[P_SPEED_BIN]), 62.0))
+        if j > 0 and coop[j - 1] and not active:
+            b = 63
+        key = key * 64 + b
+    return r, key * 2 + (1 if active else 0), crash or goal
+
+
+@inlined
+def _vote_one(row, m, ego_route, offset, shared, zones, allowed, P, S, V, R, I):
+    """The cautious rollout driver's own ``a_acc`` for one particle (before the group's majority)."""
+    k1 = m + 1
+    L, dt = P[P_LEN], P[P_DT]
+    _load(row, m, ego_route, S, V, R, I)
+    v0 = V[0]
+    g0, vl0 = INF, v0
+    if m > 0:
+        lead = 1
+        for j in range(1, k1):
+            g = _gap_on(0, j, S, R, offset, shared, L)
+            if g < g0:
+                g0, lead = g, j
+        vl0 = V[lead]
+    desired = P[P_MIN_GAP] + v0 * P[P_HEADWAY]
+    closing = v0 - vl0
+    ttc = g0 / max(closing, 1e-3) if closing > 1e-3 else INF
+    brake_dist = v0 * v0 / (2.0 * abs(P[P_DECEL]))
+    ego_stop = INF  # where the ego must stop to give way at its next conflict zone
+    for z in range(zones.shape[0]):
+        if np.int64(zones[z, 0]) != ego_route or zones[z, 6] == 0.0:
+            continue
+        stop_z = zones[z, 2] - 1.0 - 0.5 * L
+        if not S[0] < stop_z + 0.5:
+            continue
+        t_clear = _time_to_cover(zones[z, 3] - S[0] + 0.5 * L, v0, P[P_ACCEL])
+        q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
+        for j in range(1, k1):
+            if R[j] == q and S[j] < exit_q + 2.5 and enter_q - S[j] < APPROACH_M:
+                if max(enter_q - S[j], 0.0) / max(V[j], 0.5) < t_clear + P[P_YIELD_MARGIN]:
+                    ego_stop = min(ego_stop, stop_z)
+                    break
+    if g0 < desired or ttc < 3.0 or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
+        return DECELERATE
+    if v0 < _allowed_at(allowed, S[0]) - 0.5 and g0 > 1.5 * desired + 5.0:
+        return ACCELERATE
+    return CONSTANT
+
+
+@compiled
+def _majority(vote, groups, weights, alive, num_groups):
+    """Each group's weighted-majority vote among the alive particles, written back over ``vote``; ties go to
+    DECELERATE, then CONSTANT (the cautious order)."""
+    tally = np.zeros((num_groups, 3))
+    for i in range(len(vote)):
+        if alive[i]:
+            tally[groups[i], vote[i]] += weights[i]
+    best = np.empty(num_groups, dtype=np.int64)
+    for g in range(num_groups):
+        b = DECELERATE
+        if tally[g, CONSTANT] > tally[g, b]:
+            b = CONSTANT
+        if tally[g, ACCELERATE] > tally[g, b]:
+            b = ACCELERATE
+        best[g] = b
+    for i in range(len(vote)):
+        if alive[i]:
+            vote[i] = best[groups[i]]
+
+
+@compiled
+def _split_groups(groups, obs, alive):
+    """Renumber the alive particles' groups by ``(group, observation)``, densely; returns the number of groups."""
+    idx = np.flatnonzero(alive)
+    order = idx[np.argsort(obs[idx], kind="mergesort")]
+    order = order[np.argsort(groups[order], kind="mergesort")]  # lexicographic by (group, observation)
+    g = -1
+    prev_group, prev_obs = np.int64(-1), np.int64(0)
+    for r in range(len(order)):
+        i = order[r]
+        if r == 0 or groups[i] != prev_group or obs[i] != prev_obs:
+            g += 1
+            prev_group, prev_obs = groups[i], obs[i]
+        groups[i] = g
+    return g + 1
+
+
+@compiled
+def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop, iov,
+               goal_s, P):
+    """Step every particle under its own action (``3 * a_cpod + a_acc``, or ``a_acc`` with ``a_cpod`` pinned to
+    ``pin`` >= 0); returns ``(next_states, rewards, obs_keys, terminal)``."""
+    n = states.shape[0]
+    work = _scratch(m + 1)
+    nxt = np.empty_like(states)
+    reward = np.empty(n)
+    obs = np.empty(n, dtype=np.int64)
+    terminal = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        a = actions[i] if pin < 0 else 3 * pin + actions[i]
+        reward[i], obs[i], terminal[i] = _step_one(states[i], nxt[i], a // 3, a % 3, u[i], m, ego_route, v_ref, offset,
+                                                   shared, zones, allowed, speed_factor, coop, iov, goal_s, P, work)
+    return nxt, reward, obs, terminal
+
+
+@compiled
+def default_votes(states, groups, weights, m, ego_route, offset, shared, zones, allowed, P):
+    """The rollout driver's ``a_acc`` per particle, as its group's weighted majority (a history-based policy)."""
+    n = states.shape[0]
+    work = _scratch(m + 1)
+    vote = np.empty(n, dtype=np.int64)
+    num_groups = 0
+    for i in range(n):
+        vote[i] = _vote_one(states[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1], work[2], work[3])
+        num_groups = max(num_groups, groups[i] + 1)
+    _majority(vote, groups, weights, np.ones(n, dtype=np.bool_), num_groups)
+    return vote
+
+
+@compiled
+def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset, shared, zones, allowed,
+             speed_factor, coop, iov, goal_s, P):
+    """The default policy's rollouts of every particle for ``len(u)`` steps (``u``: ``(T, N)`` stream numbers),
+    closed by the brake-and-wait tail value; returns ``(discounted values, first actions)`` per particle.
+
+    After each step a group splits by observation, so a group always shares one history (the reference's
+    ``DefaultPolicy::RecursiveValue``); particles that reach a terminal state stop there.
+    """
+    n = states.shape[0]
+    horizon = u.shape[0]
+    work = _scratch(m + 1)
+    cur = states.copy()
+    nxt = np.empty_like(states)
+    values = np.zeros(n)
+    alive = np.ones(n, dtype=np.bool_)
+    groups = groups.copy()
+    num_groups = 0
+    for i in range(n):
+        num_groups = max(num_groups, groups[i] + 1)
+    vote = np.empty(n, dtype=np.int64)
+    first = np.empty(n, dtype=np.int64)
+    obs = np.empty(n, dtype=np.int64)
+    a_cpod = max(pin, 0)  # the rollout driver never pays for bytes unless the mode pins ACTIVE
+    disc = 1.0
+    for t in range(max(horizon, 1)):
+        for i in range(n):
+            if alive[i]:
+                vote[i] = _vote_one(cur[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1], work[2], work[3])
+        _majority(vote, groups, weights, alive, num_groups)
+        if t == 0:
+            first[:] = vote
+        if horizon == 0:
+            break
+        any_alive = False
+        for i in range(n):
+            if alive[i]:
+                r, obs[i], term = _step_one(cur[i], nxt[i], a_cpod, vote[i], u[t, i], m, ego_route, v_ref, offset,
+                                            shared, zones, allowed, speed_factor, coop, iov, goal_s, P, work)
+                values[i] += disc * r
+                if term:
+                    alive[i] = False
+                else:
+                    any_alive = True
+        disc *= gamma
+        if not any_alive:
+            return values, first
+        cur, nxt = nxt, cur
+        num_groups = _split_groups(groups, obs, alive)
+    # cut off: brake to a stop and wait, DEACTIVE (valid: the driver keeps room to stop)
+    for i in range(n):
+        if alive[i]:
+            steps = math.ceil(cur[i, 1] / (abs(P[P_DECEL]) * P[P_DT]))
+            values[i] += disc * (P[P_R_ACTION] * (1.0 - gamma**steps) / (1.0 - gamma))
+    return values, first
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel now, on a one-particle model with one vehicle and one
+    zone, so that the first real decision is not the one that pays for it."""
+    states = np.array([[0.0, 5.0, 10.0, 5.0, 2.0, 0.0]])
+    P = np.ones(len(PARAM_NAMES))
+    table = np.zeros((1, 4))
+    zones = np.array([[0.0, 0.0, 20.0, 25.0, 20.0, 25.0, 1.0]])
+    model = (1, 0, np.full((1, 4), 5.0), table, table, zones, np.full(4, 10.0), np.ones(4), np.zeros(1, dtype=np.bool_),
+             0, 100.0, P)
+    one = np.zeros(1, dtype=np.int64)
+    step_batch(states, one, -1, np.full(1, 0.5), *model)
+    default_votes(states, one, np.ones(1), 1, 0, table, table, zones, model[6], P)
+    rollouts(states, one, np.ones(1), np.full((2, 1), 0.5), 0.95, -1, *model)
+
+
+if __name__ == "__main__":  # `python -m cpod_common.cpod_kernels`: compile now (the Makefile and the image do)
+    warm_up()
