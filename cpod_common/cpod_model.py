@@ -283,10 +283,15 @@ class CpodModel(BatchPOMDP):
 
     # ----------------------------------------------------------------- bounds
     def upper_bound(self, states):
-        """The ego alone (its value table), plus CPoD's best net reward at every step to the goal.
+        """The ego alone (its value table; without one, full speed to the goal), plus CPoD's best net reward at
+        every step to the goal.
 
         The CPoD part can pay R_intention only where the particle's IOV is not NORMAL.
         """
+        table = self.ctx.ego_value
+        if table is not None:
+            return kernels.upper_bounds(states, self.ctx.goal_s, self._iov, self._params, self.discount,
+                                        table.s_grid, table.v_grid, table.value)
         c, g = self.cfg, self.discount
         s_e, v_e = states[:, 0], states[:, 1]
         steps = np.ceil(np.maximum(self.ctx.goal_s - s_e, 0.0) / (c.v_max * c.step_s))
@@ -295,8 +300,6 @@ class CpodModel(BatchPOMDP):
             not_normal = states[:, EGO_COLS + VEH_COLS * self.ctx.iov + 2] != Intention.NORMAL
             cpod_best = np.where(not_normal, max(0.0, c.r_comm + c.r_ttc + c.r_intention), cpod_best)
         cpod_part = cpod_best * (1.0 - g**steps) / (1.0 - g)
-        if self.ctx.ego_value is not None:
-            return self.ctx.ego_value(s_e, v_e) + cpod_part
         alone = c.k_speed * (1.0 - g**steps) / (1.0 - g) + c.r_goal * g ** np.maximum(steps - 1, 0)
         return alone + cpod_part
 

@@ -55,6 +55,7 @@ from .roads import Route
 log = logging.getLogger(__name__)
 
 CONTEXT_VERSION = 1  # bump when the learning changes, so old caches are not used
+_BUILT: dict[str, tuple] = {}  # this process's contexts: setting -> (segments, hyper, key, cache file, its stamp)
 JITTER = 1e-8  # added to the GP covariance diagonal for a stable Cholesky [(m/s)²]
 
 
@@ -231,17 +232,10 @@ def _bin_means(s: np.ndarray, v: np.ndarray, width: float) -> tuple[np.ndarray, 
     return np.bincount(inv, s) / counts, np.bincount(inv, v) / counts
 
 
-def _cache_key(scenario, cfg: RoadContextConfig, demos) -> str:
-    """A hash of the demonstrations themselves (so any change to the driver model or the kinematics that
-    changes them invalidates the cache) and of everything else the learning reads."""
+def _setting(scenario, cfg: RoadContextConfig) -> dict:
+    """Everything the demonstrations and the learning read, but the demonstrations themselves."""
     net = scenario.network
-    digest = hashlib.sha256()
-    for k in sorted(demos):
-        digest.update(repr(k).encode())
-        for a in demos[k]:
-            digest.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
-    payload = {
-        "demonstrations": digest.hexdigest(),
+    return {
         "version": CONTEXT_VERSION,
         "lanes": [[lid, net.lanes[lid].line.points.tolist(), net.lanes[lid].speed_limit, net.lanes[lid].priority,
                    net.lanes[lid].width] for lid in sorted(net.lanes)],
@@ -252,7 +246,27 @@ def _cache_key(scenario, cfg: RoadContextConfig, demos) -> str:
         "kinematics": [kinematics.WHEELBASE, kinematics.MAX_STEER, kinematics.MAX_SPEED,
                        dataclasses.asdict(PurePursuit()), SPEED_FACTOR.tolist()],
     }
+
+
+def _cache_key(scenario, cfg: RoadContextConfig, demos) -> str:
+    """A hash of the demonstrations themselves (so any change to the driver model or the kinematics that
+    changes them invalidates the cache) and of everything else the learning reads."""
+    digest = hashlib.sha256()
+    for k in sorted(demos):
+        digest.update(repr(k).encode())
+        for a in demos[k]:
+            digest.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    payload = {"demonstrations": digest.hexdigest(), **_setting(scenario, cfg)}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def _stamp(path: Path):
+    """The cache file's (mtime, size), or None when it is gone."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_mtime_ns, st.st_size
 
 
 def default_cache_dir() -> Path:
@@ -295,10 +309,19 @@ class RoadContext:
         """Learn the road context of ``scenario`` from demonstrations, or load it from the cache."""
         cfg = config or RoadContextConfig()
         t0 = time.perf_counter()
+        # within one process the code cannot change: the same setting gives the same context, without
+        # simulating the demonstrations again (0.5 s, a tenth of a trial: an evaluation builds one a trial)
+        folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        setting = json.dumps([str(folder), _setting(scenario, cfg)], sort_keys=True) if use_cache else None
+        hit = _BUILT.get(setting)
+        if hit is not None and _stamp(hit[3]) == hit[4]:  # and only while its cache file is the one it wrote
+            segments, hyper, key, path, _ = hit
+            ctx = cls(scenario, cfg, segments, hyper, key)
+            ctx.from_cache, ctx.cache_path, ctx.build_seconds = True, path, time.perf_counter() - t0
+            return ctx
         demos = _demonstrations(scenario, cfg)  # cheap next to the GP fit; they key the cache
         key = _cache_key(scenario, cfg, demos)
-        path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-        path = path / f"road_context-{scenario.name}-{key[:20]}.npz"
+        path = folder / f"road_context-{scenario.name}-{key[:20]}.npz"
         loaded = cls._load(path, key) if use_cache and path.is_file() else None
         if loaded is not None:
             segments, hyper = loaded
@@ -311,6 +334,8 @@ class RoadContext:
                 cls._save(path, key, segments, hyper)
         ctx.cache_path = path if use_cache else None
         ctx.build_seconds = time.perf_counter() - t0
+        if setting is not None:
+            _BUILT[setting] = (segments, hyper, key, path, _stamp(path))
         return ctx
 
     @staticmethod
