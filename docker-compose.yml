@@ -3,6 +3,10 @@
 # Every service runs the same command as `cpod run` starts locally; only the transport differs (client of
 # the router instead of peer to peer). The ego's decision mode follows CPOD_EGO_MODE (default: cpod once the
 # planner is there, else the driver model).
+#
+# The router logs every service in with its own Zenoh user and password and lets each one use only the keys
+# of its role (deploy/zenoh/router.json5; docs/deployment.md). The passwords in deploy/zenoh/ are demo
+# values: run `python deploy/zenoh/make_credentials.py` before deploying anywhere that matters.
 name: cpod
 
 x-cpod-env: &cpod-env
@@ -28,7 +32,12 @@ x-cpod-service: &cpod-service
 services:
   router:
     image: eclipse/zenoh:1.10.2   # the same version as the eclipse-zenoh Python package
-    command: ["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--cfg", "transport/shared_memory/enabled:false"]
+    # router.json5 names its dictionary relative to the working directory: credentials.txt next to it
+    working_dir: /etc/zenoh/cpod
+    command: ["-c", "/etc/zenoh/cpod/router.json5"]
+    volumes:
+      - ./deploy/zenoh/router.json5:/etc/zenoh/cpod/router.json5:ro
+      - ./deploy/zenoh/credentials.txt:/etc/zenoh/cpod/credentials.txt:ro
     ports:
       - "7447:7447"
     restart: "no"
@@ -38,27 +47,55 @@ services:
     command: ["python", "-m", "services.world"]
     environment:
       <<: *cpod-env
+      CPOD_ZENOH_USER: world
+      CPOD_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_world
+    secrets: [zenoh_world]
 
   v2v_bridge:
     <<: *cpod-service
     command: ["python", "-m", "services.v2v_bridge"]
     environment:
       <<: *cpod-env
+      CPOD_ZENOH_USER: v2v_bridge
+      CPOD_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_v2v_bridge
+    secrets: [zenoh_v2v_bridge]
 
   ego:
     <<: *cpod-service
     command: ["python", "-m", "services.ego"]
     environment:
       <<: *cpod-env
+      CPOD_ZENOH_USER: ego
+      CPOD_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_ego
+    secrets: [zenoh_ego]
 
   iov-iov:
     <<: *cpod-service
     command: ["python", "-m", "services.iov", "--vehicle", "iov"]
     environment:
       <<: *cpod-env
+      CPOD_ZENOH_USER: iov
+      CPOD_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_iov
+    secrets: [zenoh_iov]
 
   iov-hidden:
     <<: *cpod-service
     command: ["python", "-m", "services.iov", "--vehicle", "hidden"]
     environment:
       <<: *cpod-env
+      CPOD_ZENOH_USER: hidden
+      CPOD_ZENOH_PASSWORD_FILE: /run/secrets/zenoh_hidden
+    secrets: [zenoh_hidden]
+
+# one password file per Zenoh user, mounted in its container at /run/secrets/<name>
+secrets:
+  zenoh_world:
+    file: ./deploy/zenoh/secrets/world.password
+  zenoh_v2v_bridge:
+    file: ./deploy/zenoh/secrets/v2v_bridge.password
+  zenoh_ego:
+    file: ./deploy/zenoh/secrets/ego.password
+  zenoh_iov:
+    file: ./deploy/zenoh/secrets/iov.password
+  zenoh_hidden:
+    file: ./deploy/zenoh/secrets/hidden.password

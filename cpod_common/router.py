@@ -2,25 +2,71 @@
 
 It stands in for the ``eclipse/zenoh`` container of docker-compose.yml: the same transport flags as every
 service (``--listen tcp/127.0.0.1:7447``), ``--mode`` forced to ``router``. It runs until SIGTERM or SIGINT.
+
+``--config deploy/zenoh/router.json5`` runs it with the deployment's user/password auth and access control
+(docs/deployment.md); the flags still override the file's endpoints. A relative
+``transport/auth/usrpwd/dictionary_file`` in that file is taken relative to the file's folder (zenohd takes it
+relative to its working directory, which compose sets to that folder), and it must exist: a router that
+cannot read its dictionary would refuse every login. With ``RUST_LOG`` set (e.g.
+``zenoh::net::routing::interceptor=trace``), Zenoh's own log goes to stdout: it shows every ACL decision.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import sys
+from pathlib import Path
 
-from .transport import (Inbox, ServiceParser, add_transport_args, close_session, install_stop_signals, log,
-                        open_session, parse_or_exit)
+from .transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
+                        log, parse_or_exit, zenoh_config)
+
+DICTIONARY_KEY = "transport/auth/usrpwd/dictionary_file"
+
+
+def router_config(args):
+    """The router's ``zenoh.Config``: the services' one, with a relative dictionary file made absolute."""
+    conf = zenoh_config(args)
+    if not args.config:
+        return conf
+    try:
+        dictionary = json.loads(conf.get_json(DICTIONARY_KEY))
+    except Exception:  # no such key in this Zenoh build
+        dictionary = None
+    if dictionary:
+        path = Path(dictionary)
+        if not path.is_absolute():
+            path = Path(args.config).resolve().parent / path
+        if not path.is_file():
+            raise UsageError(f"--config: {DICTIONARY_KEY} {dictionary!r}: no such file {str(path)!r}")
+        conf.insert_json5(DICTIONARY_KEY, json.dumps(str(path)))
+    return conf
 
 
 def main(argv=None) -> int:
+    import zenoh
+
     p = ServiceParser(prog="cpod-router", description="A Zenoh router (Python), in place of zenohd.")
     add_transport_args(p)
     args = parse_or_exit(p, argv)
     args.mode = "router"
+    if os.environ.get("RUST_LOG"):  # e.g. zenoh::net::routing::interceptor=trace: every ACL decision
+        zenoh.init_log_from_env_or("error")
+    try:
+        conf = router_config(args)
+    except UsageError as e:
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
+        return 2
     inbox = Inbox()
     stopping = install_stop_signals(inbox)
-    session = open_session(args)
-    log("router", f"listening on {', '.join(args.listen) or 'the default endpoints'}")
+    try:
+        session = zenoh.open(conf)
+    except Exception as e:  # zenoh.ZError: e.g. an access_control section Zenoh rejects, a port in use
+        print(f"{p.prog}: error: cannot start the router: {str(e).splitlines()[0][:300]}", file=sys.stderr)
+        return 1
+    acl = args.config and json.loads(conf.get_json("access_control/enabled"))
+    log("router", f"listening on {', '.join(args.listen) or 'the endpoints of ' + (args.config or 'the defaults')}"
+                  + (" (access control on)" if acl else ""))
     try:
         while not stopping.is_set():
             inbox.get(1.0)

@@ -8,6 +8,9 @@ each with an environment variable for containers (a flag beats its variable, a v
     --listen ENDPOINT...         CPOD_LISTEN    comma-separated, e.g. tcp/127.0.0.1:7448
     --config FILE                CPOD_CONFIG    a Zenoh JSON5 config file; the flags above override it
     --multicast-scouting         CPOD_MULTICAST_SCOUTING=1   off by default (explicit endpoints)
+    --user NAME                  CPOD_ZENOH_USER            log in to a router with Zenoh user/password auth
+    --password-file FILE         CPOD_ZENOH_PASSWORD_FILE   the password: the file's first line
+                                 CPOD_ZENOH_PASSWORD        or the password itself (no flag: keep it out of ps)
     --run-id ID                  CPOD_RUN_ID    the key namespace cpod/<run_id>
     --scenario NAME|PATH         CPOD_SCENARIO
     --seed N                     CPOD_SEED
@@ -35,6 +38,7 @@ from .keys import validate_run_id
 ZENOH_MODES = ("peer", "client", "router")
 LEASE_MS = 1000  # transport/link/tx/lease: a silent peer is dropped after this long [ms]
 ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9-]*/[^\s,]+$")
+USER_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")  # a Zenoh user name (the router's dictionary is user:password lines)
 BRIDGE_ID = "v2v_bridge"  # the bridge's liveliness id, and the dst of its per-source uplink reports
 CLOCKS = ("lockstep", "realtime")
 EXIT_USAGE = 2  # bad flags, bad scenario
@@ -109,6 +113,11 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--config", default=None, metavar="FILE", help="a Zenoh JSON5 config file [CPOD_CONFIG]")
     g.add_argument("--multicast-scouting", action="store_true", default=None,
                    help="turn multicast scouting on [CPOD_MULTICAST_SCOUTING=1]")
+    g.add_argument("--user", default=None, metavar="NAME",
+                   help="Zenoh user name, for a router with user/password auth [CPOD_ZENOH_USER]")
+    g.add_argument("--password-file", default=None, metavar="FILE",
+                   help="a file whose first line is the user's password [CPOD_ZENOH_PASSWORD_FILE; or the "
+                        "password itself in CPOD_ZENOH_PASSWORD]")
     r = p.add_argument_group("run")
     r.add_argument("--run-id", default=None, help="run id: keys live under cpod/<run_id> [CPOD_RUN_ID, default 'default']")
     r.add_argument("--scenario", default=None, help="scenario name or TOML path [CPOD_SCENARIO, default t_junction]")
@@ -147,6 +156,7 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
     args.config = cfg
     if args.multicast_scouting is None:
         args.multicast_scouting = _env("CPOD_MULTICAST_SCOUTING") in ("1", "true", "yes", "on")
+    args.user, args.password = _auth(args)
     run_id, where = pick("run_id", "CPOD_RUN_ID", "default")
     try:
         args.run_id = validate_run_id(run_id)
@@ -163,6 +173,43 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
         tt, where = pick("tick_timeout_s", "CPOD_TICK_TIMEOUT_S", "5")
         args.tick_timeout_s = _pos_float(tt, where)
     return args
+
+
+def _read_password(path: str, where: str) -> str:
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"{where}: cannot read password file {path!r}: {getattr(e, 'strerror', None) or e}") from None
+    password = lines[0].strip() if lines else ""
+    if not password:
+        raise UsageError(f"{where}: password file {path!r} is empty (expected the password on its first line)")
+    return password
+
+
+def _auth(args: argparse.Namespace) -> tuple[str | None, str | None]:
+    """(user, password) for Zenoh's user/password auth, or (None, None); both or neither (raises UsageError)."""
+    user, user_where = getattr(args, "user", None), "--user"
+    if user is None:
+        user, user_where = _env("CPOD_ZENOH_USER"), "CPOD_ZENOH_USER"
+    if user is not None and not USER_RE.match(user):
+        raise UsageError(f"{user_where}: invalid user name {user!r} (1..64 characters of [A-Za-z0-9_.-])")
+    pw_file, pw_where = getattr(args, "password_file", None), "--password-file"
+    if pw_file is None:
+        pw_file, pw_where = _env("CPOD_ZENOH_PASSWORD_FILE"), "CPOD_ZENOH_PASSWORD_FILE"
+        if pw_file is not None and _env("CPOD_ZENOH_PASSWORD") is not None:
+            raise UsageError("CPOD_ZENOH_PASSWORD_FILE: CPOD_ZENOH_PASSWORD is set too (set only one)")
+    if pw_file is not None:
+        password = _read_password(pw_file, pw_where)
+    else:
+        password, pw_where = _env("CPOD_ZENOH_PASSWORD"), "CPOD_ZENOH_PASSWORD"
+        if password is not None and ("\n" in password or "\r" in password):
+            raise UsageError("CPOD_ZENOH_PASSWORD: the password must be one line")
+    if user is not None and password is None:
+        raise UsageError(f"{user_where}: a password is needed too (--password-file, CPOD_ZENOH_PASSWORD_FILE or "
+                         f"CPOD_ZENOH_PASSWORD)")
+    if password is not None and user is None:
+        raise UsageError(f"{pw_where}: a user name is needed too (--user or CPOD_ZENOH_USER)")
+    return user, password
 
 
 def zenoh_config(args: argparse.Namespace):
@@ -191,13 +238,25 @@ def zenoh_config(args: argparse.Namespace):
     put("scouting/multicast/enabled", bool(args.multicast_scouting), "--multicast-scouting")
     put("transport/shared_memory/enabled", False, "--config")
     put("transport/link/tx/lease", LEASE_MS, "--config")
+    if getattr(args, "user", None) is not None:
+        put("transport/auth/usrpwd/user", args.user, "--user")
+        put("transport/auth/usrpwd/password", args.password, "--password-file")
     return conf
 
 
-def open_session(args: argparse.Namespace):
+def open_session(args: argparse.Namespace, prog: str = "cpod"):
+    """The service's Zenoh session; when Zenoh refuses it (no router at --connect, a wrong login), the process
+    ends with one line saying so (exit 3), not a traceback."""
     import zenoh
 
-    return zenoh.open(zenoh_config(args))
+    try:
+        return zenoh.open(zenoh_config(args))
+    except zenoh.ZError as e:
+        where = f" --connect {','.join(args.connect)}" if getattr(args, "connect", None) else ""
+        login = f" as user {args.user!r}" if getattr(args, "user", None) else ""
+        print(f"{prog}: error: cannot open a Zenoh session{where}{login}: {str(e).splitlines()[0][:200]}",
+              file=sys.stderr)
+        sys.exit(EXIT_STARTUP)
 
 
 def close_session(session) -> None:

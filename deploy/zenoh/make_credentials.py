@@ -1,0 +1,62 @@
+"""Fresh Zenoh passwords for the compose deployment: ``python deploy/zenoh/make_credentials.py``.
+
+The users are the user names of the ACL subjects in router.json5 (read with Zenoh's own JSON5 parser, so it
+needs the eclipse-zenoh package of the venv). For each user it writes a random password to
+``secrets/<user>.password`` (mode 600; compose mounts it in that service's container only) and the router's
+dictionary ``credentials.txt`` (``user:password`` lines, mode 600). ``--keep`` keeps the passwords that
+already exist and only makes the missing ones. Restart the router and the services afterwards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import secrets
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+PASSWORD_BYTES = 24  # 32 URL-safe characters: never a ':' (the dictionary's separator) nor a newline
+
+
+def acl_users(config: Path) -> list[str]:
+    import zenoh
+
+    subjects = json.loads(zenoh.Config.from_file(str(config)).get_json("access_control/subjects")) or []
+    users = [u for s in subjects for u in (s.get("usernames") or [])]
+    if not users:
+        raise SystemExit(f"{config}: no usernames in access_control/subjects")
+    return list(dict.fromkeys(users))
+
+
+def write_private(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    tmp.replace(path)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--config", type=Path, default=HERE / "router.json5", help="the router config [%(default)s]")
+    p.add_argument("--out", type=Path, default=HERE, help="folder of credentials.txt and secrets/ [%(default)s]")
+    p.add_argument("--keep", action="store_true", help="keep existing passwords, make only the missing ones")
+    args = p.parse_args(argv)
+    passwords = {}
+    for user in acl_users(args.config):
+        path = args.out / "secrets" / f"{user}.password"
+        old = path.read_text().splitlines()[0].strip() if args.keep and path.is_file() else ""
+        passwords[user] = old or secrets.token_urlsafe(PASSWORD_BYTES)
+        if not old:
+            write_private(path, passwords[user] + "\n")
+    write_private(args.out / "credentials.txt", "".join(f"{u}:{pw}\n" for u, pw in passwords.items()))
+    print(f"{len(passwords)} users ({', '.join(passwords)}): {args.out / 'credentials.txt'}, "
+          f"{args.out / 'secrets'}/<user>.password")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
