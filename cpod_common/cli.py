@@ -23,7 +23,8 @@ from pathlib import Path
 
 from . import eval_cli, scenarios
 from .keys import validate_run_id
-from .launcher import Launcher, RunLog, finite_or_null, local_services, recording_outcome
+from .launcher import (RECORDED_SERVICES, Launcher, RunLog, end_reason, finite_or_null, local_services,
+                       recording_outcome)
 from .transport import nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
@@ -61,7 +62,32 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-recording", action="store_true",
                      help="no Rerun recording (by default DIR/recording.rrd, merged from every service's own .rrd)")
     eval_cli.add_subcommands(sub)  # cpod eval, cpod report
+    keygen = sub.add_parser("keygen", help="an Ed25519 key pair per connected vehicle, for signed V2V maps")
+    keygen.add_argument("--scenario", default="t_junction", help="a scenario name or a TOML path")
+    keygen.add_argument("--out", type=Path, required=True, help="the key directory: <vehicle>.key and <vehicle>.pub")
+    keygen.add_argument("--force", action="store_true", help="replace keys already there")
+    keygen.set_defaults(handler=cmd_keygen)
     return parser
+
+
+def cmd_keygen(args) -> int:
+    """``cpod keygen``: fresh keys for every connected vehicle of the scenario (docs/security.md)."""
+    from .signing import KeyDirError, generate
+
+    try:
+        scenario = scenarios.load(args.scenario)
+    except scenarios.ScenarioError as e:
+        print(f"cpod: error: --scenario: {e}", file=sys.stderr)
+        return 2
+    connected = [v.id for v in scenario.vehicles if v.connected]
+    try:
+        files = generate(connected, args.out, force=args.force)
+    except KeyDirError as e:
+        print(f"cpod: error: --out: {e}", file=sys.stderr)
+        return 2
+    print(f"{len(files) // 2} key pairs for {scenario.name} ({', '.join(connected)}) in {args.out}; give the "
+          f"services --key-dir {args.out} (or CPOD_KEY_DIR); a vehicle needs its own .key, every receiver the .pub")
+    return 0
 
 
 def cmd_scenarios(_args) -> int:
@@ -108,6 +134,7 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
     res = log.results(scenario=scenario.name, mode=mode, seed=args.seed, ticks=result.ticks,
                       collisions=result.collisions, metrics=result.metrics, late=result.late,
                       v2v_bytes_bridge=result.metrics["v2v_bytes"], v2v_bytes_ego=result.metrics["v2v_bytes"],
+                      end_reason=end_reason(sim.world, sim.ego, sim.goal_s),
                       extra={"engine": "in-process", "clock": "lockstep", "wall_s": round(wall, 3)})
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(finite_or_null(res), indent=2) + "\n")
@@ -132,8 +159,17 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
     launcher.start()
     code, reason = launcher.wait(RUN_TIMEOUT_S)
     wall = time.perf_counter() - wall
-    if code != 0:
-        print(f"cpod: error: {reason}", file=sys.stderr)
+    if code != 0:  # a signal, the ego lost, a failure: keep what there is (docs/faults.md)
+        print(f"cpod: error: {reason}", file=sys.stderr, flush=True)
+        try:
+            res = json.loads(results.read_text())
+        except (OSError, ValueError):
+            res = None
+        if res is not None and res.get("partial"):
+            print(f"partial results: {res['ticks_done']} ticks done ({res.get('end_reason')}): {results}", flush=True)
+        if not args.no_recording and any((out / f"{s}.rrd").is_file() for s in RECORDED_SERVICES):
+            ok, line = recording_outcome(out)
+            print(line if ok else f"cpod: error: {line}", file=sys.stdout if ok else sys.stderr, flush=True)
         return code
     try:
         res = json.loads(results.read_text())
@@ -141,6 +177,8 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
         print(f"cpod: error: the world wrote no results ({e})", file=sys.stderr)
         return 1
     _print_summary(res, scenario.sim.dt, wall, out)
+    for ev in res.get("events") or []:
+        print(f"event: tick {ev['tick']}: {ev['kind']} {ev.get('vehicle') or ev.get('service')}")
     if not args.no_recording:
         ok, line = recording_outcome(out)
         print(line if ok else f"cpod: error: {line}", file=sys.stdout if ok else sys.stderr)
@@ -155,6 +193,12 @@ def cmd_run(args) -> int:
     out = args.out or Path("runs") / run_id
     try:
         if args.in_process:
+            from .link_model import services_only
+
+            why = services_only(scenario.link)
+            if why:
+                print(f"cpod: error: --in-process: {scenario.name}: {why}; run without --in-process", file=sys.stderr)
+                return 2
             return run_in_process(args, scenario, mode, out)
         make_agents(scenario, scenario.draw(args.seed), mode, args.seed)  # a mode that cannot run fails here, once
         return run_distributed(args, scenario, mode, run_id, out)

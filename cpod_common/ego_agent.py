@@ -38,7 +38,7 @@ PLANNER_STREAM = 2  # decision k's generators are seeded with [seed, PLANNER_STR
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """DESPOT settings of the ego and its freshness bound on V2V maps; a scenario's ``[planner]`` overrides."""
+    """DESPOT settings of the ego and its model's constants; a scenario's ``[planner]`` table overrides them."""
 
     num_scenarios: int = 100  # K
     search_depth: int = 20  # D: 10 s ahead at 0.5 s a step
@@ -48,7 +48,6 @@ class PlannerConfig:
     xi: float = 0.95
     pruning_constant: float = 0.0  # lambda
     discount: float = 0.95
-    map_max_age_s: float = 0.5  # an IOV map older than this is ignored
     relevance_m: float = 100.0  # vehicles farther than this from the ego stay out of the model
     model: CpodConfig = field(default_factory=CpodConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)
@@ -124,6 +123,7 @@ class EgoAgent:
         self.last_iov_map: SensingMap | None = None
         self._prev_iov_speed: float | None = None
         self.v2v_bytes = 0
+        self.unavailable: set[str] = set()  # sources whose link is gone (docs/faults.md)
 
     # ---------------------------------------------------------------- per tick
     def act(self, frame: SensorFrame, v2v: Mapping[str, SensingMap] | None = None) -> Control:
@@ -139,16 +139,24 @@ class EgoAgent:
         return Control(self.vehicle_id, frame.tick, acc, steer)
 
     def v2v_sources(self) -> tuple[str, ...]:
-        return (self.iov,) if self.a_cpod == ACTIVE and self.iov is not None else ()
+        return (self.iov,) if self.a_cpod == ACTIVE and self.iov is not None and self.iov not in self.unavailable else ()
+
+    def set_cooperative_available(self, src: str, available: bool) -> None:
+        """The service's liveliness watch: ``src`` (or the bridge) is gone, or back. While the IOV is unavailable,
+        the ego plans on board only: ``a_cpod`` is pinned DEACTIVE and no map of it is used or awaited."""
+        (self.unavailable.discard if available else self.unavailable.add)(src)
+        if not available and self.last_iov_map is not None and self.last_iov_map.sender == src:
+            self.last_iov_map = None
 
     def _allowed_at(self, s: float) -> np.ndarray:
         return np.array([self.allowed[min(int(s / GRID), len(self.allowed) - 1)]])
 
     # ---------------------------------------------------------------- per decision
     def extended_map(self, frame: SensorFrame) -> SensingMap:
-        """paper Eq. (2): the own map, merged with the IOV's when it arrived and is fresh enough."""
+        """paper Eq. (2): the own map, merged with the IOV's when it arrived and is still fresh enough
+        (``[v2v] max_map_age_s`` at the time of use: the receive path checks it when the map is due)."""
         m = self.last_iov_map
-        if m is None or self.a_cpod != ACTIVE or frame.t - m.t > self.cfg.map_max_age_s + 1e-9:
+        if m is None or self.a_cpod != ACTIVE or frame.t - m.t > self.scenario.link.max_map_age_s + 1e-9:
             return frame.map
         return merge_maps(frame.map, [m])
 
@@ -178,6 +186,8 @@ class EgoAgent:
         return self.last_decision
 
     def _pinned_cpod(self, objects) -> int | None:
+        if self.iov is not None and self.iov in self.unavailable:
+            return DEACTIVE  # nothing can come from it: on-board perception only
         if self.mode == "cpwo":
             return DEACTIVE
         if self.mode == "cpw":

@@ -89,7 +89,13 @@ class EvalConfig:
             raise EvalError(f"--jobs: expected at least 1 job, got {self.jobs}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise EvalError(f"--seed: expected a non-negative integer, got {self.seed}")
-        return scenarios.load(self.scenario)
+        scenario = scenarios.load(self.scenario)
+        from .link_model import services_only
+
+        why = None if self.distributed else services_only(scenario.link)
+        if why:
+            raise EvalError(f"--scenario: {scenario.name}: {why}; add --distributed")
+        return scenario
 
 
 def parse_modes(text: str) -> tuple[str, ...]:

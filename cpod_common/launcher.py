@@ -4,7 +4,9 @@ The local layout is Zenoh peer to peer with no router: each service listens on a
 connects to the ports of the services started before it, so every pair has its own link (peers do not
 forward for each other). Multicast scouting is off. Children are started with ``subprocess`` (never a fork
 after a Zenoh session opens), each in its own process group; SIGINT or SIGTERM to the launcher sends SIGTERM
-to every child, then SIGKILL to any still there after a grace period, so no child outlives the run.
+to every child, then SIGKILL to any still there after a grace period, so no child outlives the run. A vehicle
+or the bridge killed by a signal mid-run does not stop the run: the world notices it through liveliness and
+decides (docs/faults.md); a child that exits with an error of its own does.
 
 :class:`RunLog` builds ``results.json`` the same way for the world service and the in-process engine, so
 the two can be compared field by field.
@@ -54,6 +56,11 @@ def finite_or_null(d):
     return d
 
 
+def end_reason(world, ego: str, goal_s: float) -> str:
+    """Why a run that went to its end ended (both engines): the ego collided, reached its goal, or the time limit."""
+    return "collision" if world.ego_collided() else "goal" if world.s[ego] >= goal_s else "time_limit"
+
+
 def decision_dict(d: Decision) -> dict:
     return finite_or_null(dataclasses.asdict(d))
 
@@ -77,13 +84,21 @@ class RunLog:
         return self._digest.hexdigest()
 
     def results(self, *, scenario: str, mode: str | None, seed: int, ticks: int, collisions: list, metrics: dict,
-                late: list, v2v_bytes_bridge: int | None, v2v_bytes_ego: int | None, extra: dict) -> dict:
+                late: list, v2v_bytes_bridge: int | None, v2v_bytes_ego: int | None, extra: dict,
+                end_reason: str, partial: bool = False, events: list | None = None, lost: dict | None = None,
+                error: str | None = None) -> dict:
+        """``end_reason``: goal, collision, time_limit, or (``partial``: stopped before the end, ``ticks_done``
+        ticks stepped) signal, ego_lost; ``events``: the faults seen, e.g. ``{"tick": 31, "kind":
+        "vehicle_lost", "vehicle": "iov"}``; ``lost``: vehicle or bridge id -> tick; ``error``: why the run ended
+        early. docs/faults.md."""
         m = dict(metrics)
         m.pop("collisions", None)
         return {"scenario": scenario, "mode": mode, "seed": seed, "ticks": ticks, "collisions": len(collisions),
                 "collision_pairs": [list(c) for c in collisions], **m,
                 "v2v_bytes_bridge": v2v_bytes_bridge, "v2v_bytes_ego": v2v_bytes_ego,
                 "late": [list(x) for x in late], "controls_digest": self.controls_digest,
+                "end_reason": end_reason, "partial": partial, "ticks_done": ticks, "events": list(events or []),
+                "lost": dict(lost or {}), "error": error,
                 "decisions": self.decisions, **extra}
 
 
@@ -111,12 +126,22 @@ class ServiceSpec:
 
 def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode: str, clock: str, out: Path,
                    tick_timeout_s: float, python: str = sys.executable, extra: dict[str, list[str]] | None = None,
-                   record: bool = False, rerun_connect: str | None = None) -> list[ServiceSpec]:
+                   record: bool = False, rerun_connect: str | None = None,
+                   key_dir: Path | None = None) -> list[ServiceSpec]:
     """The command lines of every service of one local run, peer to peer on loopback.
 
     ``record``: the world, the bridge and the ego each save ``<out>/<service>.rrd`` (see
-    :func:`merge_recording`); ``rerun_connect``: they also stream to the viewer at that URL."""
+    :func:`merge_recording`); ``rerun_connect``: they also stream to the viewer at that URL. ``key_dir``: the
+    V2V map keys (docs/security.md); without it (nor ``CPOD_KEY_DIR``), fresh ones are made in ``<out>/keys``.
+    ``<out>/endpoints.json`` names the run id and each service's endpoint (``python -m cpod_common.hostile
+    --attach <out>`` reads it)."""
     out.mkdir(parents=True, exist_ok=True)
+    key_dir = key_dir or (Path(os.environ["CPOD_KEY_DIR"]) if os.environ.get("CPOD_KEY_DIR") else None)
+    if key_dir is None:
+        from .signing import generate
+
+        key_dir = out / "keys"
+        generate([v.id for v in scenario.vehicles if v.connected], key_dir, force=True)
     config = out / "zenoh-local.json5"
     config.write_text(json.dumps(LOCAL_ZENOH_CONFIG, indent=2) + "\n")
     obstacles = [v.id for v in scenario.vehicles if v.id != scenario.ego.id]
@@ -125,6 +150,10 @@ def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode:
     common = ["--run-id", run_id, "--scenario", scenario_arg, "--seed", str(seed), "--clock", clock,
               "--tick-timeout-s", repr(tick_timeout_s), "--mode", "peer", "--config", str(config)]
     rec = (["--record"] if record else []) + (["--rerun-connect", rerun_connect] if rerun_connect else [])
+    (out / "endpoints.json").write_text(json.dumps(
+        {"run_id": run_id, "scenario": scenario_arg, "seed": seed,
+         "endpoints": {n: f"tcp/127.0.0.1:{p}" for n, p in zip(names, ports)}}, indent=2) + "\n")
+    keys = ["--key-dir", str(key_dir)]
     specs = []
     for i, name in enumerate(names):
         net = ["--listen", f"tcp/127.0.0.1:{ports[i]}"]
@@ -133,11 +162,11 @@ def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode:
         if name == "world":
             argv = [python, "-m", "services.world", "--out", str(out), *rec]
         elif name == "v2v_bridge":
-            argv = [python, "-m", "services.v2v_bridge", "--out", str(out), *rec]
+            argv = [python, "-m", "services.v2v_bridge", "--out", str(out), *keys, *rec]
         elif name == "ego":
-            argv = [python, "-m", "services.ego", "--ego-mode", mode, "--out", str(out), *rec]
+            argv = [python, "-m", "services.ego", "--ego-mode", mode, "--out", str(out), *keys, *rec]
         else:
-            argv = [python, "-m", "services.iov", "--vehicle", name[4:], "--out", str(out)]
+            argv = [python, "-m", "services.iov", "--vehicle", name[4:], "--out", str(out), *keys]
         specs.append(ServiceSpec(name, argv + common + net + list((extra or {}).get(name, [])), name == "world"))
     return specs
 
@@ -180,6 +209,7 @@ class Launcher:
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs = []
         self.signalled: int | None = None
+        self.died: dict[str, int] = {}  # children killed by a signal while the world ran (a fault it handles)
 
     def _on_signal(self, sig, _frm):
         self.signalled = sig
@@ -226,15 +256,21 @@ class Launcher:
                     if code != 0:
                         return code, f"world exited with {code}: {self.log_tail('world')}"
                     bad = {n: p.returncode for n, p in self.procs.items() if p.returncode not in (0, None)}
-                    bad = {n: c for n, c in bad.items() if c != -signal.SIGTERM}
+                    bad = {n: c for n, c in bad.items() if c != -signal.SIGTERM and n not in self.died}
                     if bad:
                         n = next(iter(bad))
                         return 1, f"{n} exited with {bad[n]}: {self.log_tail(n)}"
                     return 0, None
                 for name, p in self.procs.items():
-                    if name != "world" and p.poll() is not None and p.returncode != 0:
-                        self.stop()
-                        return 1, f"{name} exited with {p.returncode}: {self.log_tail(name)}"
+                    if name == "world" or name in self.died or p.poll() is None or p.returncode == 0:
+                        continue
+                    if p.returncode < 0:  # killed (a fault, docs/faults.md): the world notices and decides
+                        self.died[name] = p.returncode
+                        print(f"cpod run: {name} was killed by {signal.Signals(-p.returncode).name}; "
+                              f"the world carries on without it", file=sys.stderr, flush=True)
+                        continue
+                    self.stop()  # it failed on its own (a bad flag, a crash): the run cannot go on
+                    return 1, f"{name} exited with {p.returncode}: {self.log_tail(name)}"
                 if deadline is not None and time.monotonic() > deadline:
                     self.stop()
                     return 1, f"timed out after {timeout_s:g} s"
@@ -244,15 +280,27 @@ class Launcher:
                 signal.signal(s, h)
 
     def stop(self) -> None:
-        """SIGTERM every child still running, then SIGKILL after the grace period; reap them all."""
-        for p in self.procs.values():
+        """SIGTERM every child still running, then SIGKILL after the grace period; reap them all.
+
+        The world goes first and alone (up to the grace period): it writes the partial results while the others
+        are still there, so it does not take their going for faults."""
+        world = self.procs.get("world")
+        if world is not None:
+            self._terminate([world], time.monotonic() + GRACE_S)
+        self._terminate([p for p in self.procs.values() if p is not world], time.monotonic() + GRACE_S)
+        for f in self._logs:
+            f.close()
+        self._logs.clear()
+
+    @staticmethod
+    def _terminate(procs: list[subprocess.Popen], deadline: float) -> None:
+        for p in procs:
             if p.poll() is None:
                 try:
                     os.killpg(p.pid, signal.SIGTERM)
                 except ProcessLookupError:
                     pass
-        deadline = time.monotonic() + GRACE_S
-        for p in self.procs.values():
+        for p in procs:
             try:
                 p.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
@@ -261,6 +309,3 @@ class Launcher:
                 except ProcessLookupError:
                     pass
                 p.wait()
-        for f in self._logs:
-            f.close()
-        self._logs.clear()

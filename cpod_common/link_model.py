@@ -34,6 +34,13 @@ def link_rng(seed: int, src_index: int, dst_index: int) -> np.random.Generator:
     return np.random.default_rng([seed, LINK_STREAM, src_index, dst_index])
 
 
+def services_only(spec: LinkSpec) -> str | None:
+    """Why a link needs the services' bridge, or None: the in-process Simulation is the paper's perfect link
+    (range only), so a lossy or late link run in-process would silently be a perfect one."""
+    parts = ([f"loss {spec.loss:g}"] if spec.loss > 0 else []) + ([f"delay {spec.delay_ms:g} ms"] if spec.delay_ms > 0 else [])
+    return f"its V2V link has {' and '.join(parts)}, which only the services' bridge emulates" if parts else None
+
+
 def delay_ticks(delay_ms: float, dt: float) -> int:
     """A propagation delay in whole ticks: ``ceil(delay / dt)`` (a hair of tolerance for 0.1-style floats)."""
     return max(0, math.ceil(delay_ms / 1000.0 / dt - 1e-9))

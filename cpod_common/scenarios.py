@@ -199,6 +199,7 @@ class LinkSpec:
     loss: float = 0.0  # probability a map is lost
     delay_ms: float = 0.0
     bandwidth_kbps: float = 6000.0
+    max_map_age_s: float = 0.5  # a receiver drops a V2V map older than this when it is due (stale) [s]
 
 
 @dataclass(frozen=True)
@@ -349,6 +350,7 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
             loss=t.num("loss", link.loss, lo=0.0, hi=1.0),
             delay_ms=t.num("delay_ms", link.delay_ms, lo=0.0, hi=60000.0),
             bandwidth_kbps=t.num("bandwidth_kbps", link.bandwidth_kbps, lo=0.0, hi=1e7, lo_open=True),
+            max_map_age_s=t.num("max_map_age_s", link.max_map_age_s, lo=0.0, hi=3600.0),
         )
         t.done()
 

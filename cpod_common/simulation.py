@@ -15,6 +15,7 @@ from typing import Callable, Mapping
 from .messages import Control, SensingMap, SensorFrame, encode
 from .metrics import RunRecorder
 from .scenarios import Scenario, Trial
+from .signing import signed_size
 from .vehicle_agent import DriverAgent, VehicleAgent
 from .world import World
 
@@ -97,8 +98,9 @@ class Simulation:
             a, b = self.world.states[vid], self.world.states[src]
             if math.hypot(a.x - b.x, a.y - b.y) > self.scenario.link.range_m:
                 continue
-            out[src] = frames[src].map
-            self.recorder.v2v_bytes += len(encode(frames[src].map))
+            m = out[src] = frames[src].map
+            # the services send the map in a signed envelope: meter its size (cpod_common.signing)
+            self.recorder.v2v_bytes += signed_size(len(encode(m)), m.sender, m.seq, m.t)
         return out
 
     def done(self) -> bool:

@@ -36,3 +36,6 @@ def test_bad_input_exits_nonzero_with_a_one_line_reason(tmp_path):
     bad.write_text('name = "x"\n[[lanes]]\nid = "a"\npoints = [[0, 0]]\nspeed_limit_mps = 5\n')
     r = cpod("run", "--scenario", str(bad))
     assert r.returncode == 2 and "lanes[0].points" in r.stderr
+    r = cpod("keygen", "--scenario", "nope", "--out", str(tmp_path / "keys"))
+    assert r.returncode == 2 and "--scenario: unknown scenario 'nope'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "keys").exists()

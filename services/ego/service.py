@@ -15,7 +15,7 @@ from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_ar
                                    recording_options)
 from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
 from cpod_common.transport import log, open_session, parse_or_exit
-from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial, out_dir
+from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_keys, load_trial, out_dir
 
 SERVICE = "ego"
 EGO_REPORT = "ego.json"
@@ -51,9 +51,10 @@ def main(argv=None) -> int:
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
     if rec is not None:
         agent = RecordedAgent(agent, EgoRecording(rec, scenario))
+    keyring = load_keys("cpod-ego", args, scenario, scenario.ego.id)
     # session, wiring
-    session = open_session(args)
-    node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe)
+    session = open_session(args, "cpod-ego")
+    node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)
     # loop
     try:
         code = node.run()

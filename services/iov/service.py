@@ -9,25 +9,34 @@ Each tick k:
 4. the agent acts on the frame and the newest V2V maps; the subscriptions follow ``agent.v2v_sources()``
    (declared or undeclared *before* the Control goes out); then the Control k is published.
 The run ends on the world's Tick with ``done``.
+
+Every vehicle watches the liveliness of the connected vehicles and of the bridge (docs/faults.md). A source
+whose token goes away mid-run is *lost*: the vehicle waits for its link reports no more, drops its
+subscription and tells the agent (``set_cooperative_available(src, False)``, when the agent has it); with
+the bridge lost, every source is. ``report()`` (the ego's ``ego.json``) keeps when each loss was noticed.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Callable
 
-from cpod_common import scenarios
+from cpod_common import scenarios, signing
 from cpod_common.keys import Keys
 from cpod_common.messages import LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as, encode
+from cpod_common.rejections import Rejections
 from cpod_common.service_agents import AgentUnavailable, make_agent
 from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
                                    close_session, install_stop_signals, is_put, log, monotonic, open_session,
                                    parse_or_exit, payload)
 
 SERVICE = "iov"
+KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "map": "rx", "raw": "raw", "alive": "alive"}
 REALTIME_WAIT_SHARE = 0.3  # realtime: wait at most this share of a tick for the bridge [dt]
 
 
@@ -39,7 +48,8 @@ def bench_raw_key(keys: Keys, src: str) -> str:
 class VehicleNode:
     """One vehicle on Zenoh, around any agent of the VehicleAgent protocol."""
 
-    def __init__(self, service: str, args, session, scenario, agent, latency_probe: bool = False):
+    def __init__(self, service: str, args, session, scenario, agent, latency_probe: bool = False,
+                 keyring: signing.KeyRing | None = None):
         self.service, self.args, self.session, self.agent = service, args, session, agent
         self.keys = keys = Keys(args.run_id)
         self.vid = vid = agent.vehicle_id
@@ -51,11 +61,19 @@ class VehicleNode:
         self.inbox = Inbox()
         self.stopping = install_stop_signals(self.inbox)
         # counters
-        self.v2v_bytes = 0  # every rx payload, as the bridge counts what it delivers [bytes]
+        self.v2v_bytes = 0  # every rx payload accepted (signed by its source), as the bridge counts [bytes]
         self.v2v_messages = 0
-        self.ignored = 0  # maps of a wrong seq (not newer than one already taken), a wrong sender, or unsubscribed
-        self.bad_messages = 0
-        self.received: list[tuple[int, str, int, int]] = []  # (tick in hand on arrival, src, seq, bytes)
+        self.rejected = Rejections(lambda text: log(self.service, text), f"{vid}: ")  # docs/security.md
+        self.received: list[tuple] = []  # accepted maps: (tick in hand on arrival, src, seq, bytes, sha256[:16])
+        # receive-path checks (docs/security.md): ids of the run, the world's clock, what was taken per source
+        self.ids = {v.id for v in scenario.vehicles}
+        self.sources = {v.id for v in scenario.vehicles if v.connected}
+        self.world_tick = -1  # the newest world Tick taken (each must be the one after)
+        self.report_tick: dict[str, int] = {}  # per source, the newest link report towards this vehicle
+        self.keyring = keyring if keyring is not None else signing.keyring_for(args, scenario, vid)
+        self.gate = signing.MapReceiver(self.keyring, args.run_id, scenario.link.max_map_age_s)
+        self.signer = (signing.MapSigner(self.keyring.private, args.run_id, vid)
+                       if self.connected and self.keyring.private is not None else None)
         self.uplink_report = -1  # newest tick of the bridge's uplink report for this vehicle
         self.reports: set[tuple[str, int]] = set()  # (src, tick) of LinkStats towards this vehicle
         self.pending: dict[str, list[SensingMap]] = {}  # maps received per source, not yet given to the agent
@@ -65,6 +83,8 @@ class VehicleNode:
         self.next_frame: SensorFrame | None = None
         self.latency_probe = latency_probe
         self.latency: dict[str, list] = {"tx": [], "rx": [], "raw": []}  # (src, seq, monotonic s)
+        self.peers: set[str] = set()  # connected vehicles and the bridge, seen alive
+        self.lost: dict[str, dict] = {}  # the ones gone since: id -> {service, tick, monotonic, time}
         # wiring: publishers and subscribers first, the liveliness token last (peers see it after them)
         self.control_pub = session.declare_publisher(keys.control(vid))
         self.decision_pub = session.declare_publisher(keys.decision(vid)) if hasattr(agent, "last_decision") else None
@@ -75,14 +95,17 @@ class VehicleNode:
                      session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats"))]
         if latency_probe:
             self.subs.append(session.declare_subscriber(f"{keys.ns}/bench/raw/*", self.inbox.handler("raw")))
+        self.subs.append(session.liveliness().declare_subscriber(  # timed on arrival: the main thread may be planning
+            keys.alive_all(), self.inbox.handler("alive", lambda s: (s, monotonic(), time.time())), history=True))
         self.rx_subs: dict[str, object] = {}
         self.follow_sources(agent.v2v_sources())
         self.token = session.liveliness().declare_token(keys.alive(service, vid))
 
     # ------------------------------------------------------------------ V2V subscriptions
     def follow_sources(self, sources) -> None:
-        """Declare ``v2v/rx/<me>/<src>`` for each wanted source, undeclare the others (on demand)."""
-        want = set(sources)
+        """Declare ``v2v/rx/<me>/<src>`` for each wanted source, undeclare the others (on demand); never a lost
+        source's, nor any with the bridge lost."""
+        want = set() if BRIDGE_ID in self.lost else set(sources) - set(self.lost)
         for src in sorted(set(self.rx_subs) - want):
             self.rx_subs.pop(src).undeclare()
         for src in sorted(want - set(self.rx_subs)):
@@ -96,56 +119,125 @@ class VehicleNode:
             return
         try:
             if kind == "frame":
-                frame = decode_as(payload(value), SensorFrame)
-                if self.next_frame is None or frame.tick > self.next_frame.tick:
-                    self.next_frame = frame
+                self.on_sensor_frame(decode_as(payload(value), SensorFrame))
             elif kind == "tick":
-                tick = decode_as(payload(value), Tick)
-                if tick.done:
-                    self.done_tick = tick.tick
+                self.on_tick(decode_as(payload(value), Tick))
             elif kind == "stats":
-                st = decode_as(payload(value), LinkStats)
-                if st.dst == BRIDGE_ID and st.src == self.vid:
-                    self.uplink_report = max(self.uplink_report, st.tick)
-                elif st.dst == self.vid:
-                    self.reports.add((st.src, st.tick))
+                self.on_stats(decode_as(payload(value), LinkStats))
             elif kind == "map":
                 self.on_map(*value)
+            elif kind == "alive":
+                self.on_alive(value)
             elif kind == "raw":
                 if is_put(value):
-                    smap = decode_as(payload(value), SensingMap)
+                    smap = decode_as(signing.body_of(payload(value)), SensingMap)
                     if smap.sender != self.vid:
                         self.latency["raw"].append((smap.sender, smap.seq, monotonic()))
         except MessageError as e:
-            self.bad_messages += 1
-            log(self.service, f"{self.vid}: ignored a bad {kind} message: {e}")
+            self.rejected.error(KEY_KINDS.get(kind, kind), e)
+
+    # The semantic checks (docs/security.md): a valid message with a wrong sender, tick or seq is rejected and
+    # counted, and changes nothing. A vehicle takes each world Tick in turn (the first it sees, then +1), a
+    # frame only of the Tick in hand, and link reports only of known links, no later than the next tick.
+    def on_tick(self, tick: Tick) -> None:
+        if self.world_tick >= 0 and tick.tick != self.world_tick + 1 and not (tick.done and tick.tick == self.world_tick):
+            self.rejected.add("tick", "replay" if tick.tick <= self.world_tick else "wrong_tick",
+                              f"Tick {tick.tick} after {self.world_tick}")
+            return
+        self.world_tick = tick.tick
+        if tick.done:
+            self.done_tick = tick.tick
+
+    def on_sensor_frame(self, frame: SensorFrame) -> None:
+        if frame.vehicle != self.vid:
+            self.rejected.add("sensors", "wrong_sender", f"a frame of {frame.vehicle!r}")
+        elif frame.tick <= max(self.tick, self.next_frame.tick if self.next_frame is not None else -1):
+            self.rejected.add("sensors", "replay", f"frame {frame.tick} at tick {self.tick}")
+        elif frame.tick != self.world_tick:
+            self.rejected.add("sensors", "wrong_tick", f"frame {frame.tick} at world tick {self.world_tick}")
+        else:
+            self.next_frame = frame
+
+    def on_stats(self, st: LinkStats) -> None:
+        if st.src not in self.sources or st.src == st.dst or (st.dst != BRIDGE_ID and st.dst not in self.ids):
+            self.rejected.add("stats", "wrong_sender", f"LinkStats {st.src!r} -> {st.dst!r}")
+        elif st.tick > self.world_tick + 1:
+            self.rejected.add("stats", "wrong_tick", f"LinkStats of tick {st.tick} at world tick {self.world_tick}")
+        elif st.dst == BRIDGE_ID and st.src == self.vid:
+            if st.tick <= self.uplink_report:
+                self.rejected.add("stats", "replay", f"uplink report {st.tick} after {self.uplink_report}")
+            else:
+                self.uplink_report = st.tick
+        elif st.dst == self.vid:
+            if st.tick < self.tick:  # a tick already acted on
+                self.rejected.add("stats", "late", f"link report {st.src} {st.tick} at tick {self.tick}")
+            elif st.tick <= self.report_tick.get(st.src, -1):
+                self.rejected.add("stats", "replay", f"link report {st.src} {st.tick}")
+            else:
+                self.report_tick[st.src] = st.tick
+                self.reports.add((st.src, st.tick))
+
+    def on_alive(self, arrival) -> None:
+        """A liveliness token of the run came or went; a watched peer that goes mid-run is lost for good.
+
+        ``arrival``: (sample, monotonic and wall time of its arrival on Zenoh's thread); the loss keeps both that
+        (``monotonic``, ``time``) and when this thread acted on it (``handled``): a planning ego acts after its
+        decision in hand."""
+        sample, at, wall = arrival
+        try:
+            service, vid = self.keys.parse_alive(sample.key_expr)
+        except ValueError as e:
+            self.rejected.add("alive", "invalid", str(e))
+            return
+        if vid not in self.connected_ids and not (service == "v2v_bridge" and vid == BRIDGE_ID):
+            return
+        if is_put(sample):
+            self.peers.add(vid)
+        elif vid in self.peers and vid not in self.lost and self.done_tick is None:
+            self.lost[vid] = {"service": service, "tick": self.tick, "monotonic": at, "time": wall,
+                              "handled": monotonic()}
+            log(self.service, f"{self.vid}: tick {self.tick}: lost {service}/{vid} (liveliness): "
+                              f"cooperative perception from {'every source' if vid == BRIDGE_ID else vid} unavailable")
+            hook = getattr(self.agent, "set_cooperative_available", None)
+            if hook is not None:
+                for src in sorted(self.connected_ids) if vid == BRIDGE_ID else [vid]:
+                    hook(src, False)
+            self.follow_sources(self.agent.v2v_sources())
+
+    def gone(self, src: str) -> bool:
+        """No link reports will come for ``src``: it, or the bridge, is lost."""
+        return src in self.lost or BRIDGE_ID in self.lost
 
     def on_map(self, src: str, data: bytes) -> None:
+        """A map on ``v2v/rx/<me>/<src>``: taken only from a followed source, signed by that source's key (the
+        envelope of cpod_common.signing), with a seq newer than any taken and no later than the next tick."""
+        if src not in self.rx_subs:
+            self.rejected.add("rx", "unsubscribed", f"a map on the rx key of {src!r}, not followed now")
+            return
+        smap, reason, detail = self.gate.accept(src, data, self.world_tick)
+        if smap is None:
+            self.rejected.add("rx", reason, detail)
+            return
         self.v2v_bytes += len(data)
         self.v2v_messages += 1
-        try:
-            smap = decode_as(data, SensingMap)
-        except MessageError as e:
-            self.bad_messages += 1
-            log(self.service, f"{self.vid}: ignored a bad map from {src}: {e}")
-            return
         if self.latency_probe:
             self.latency["rx"].append((src, smap.seq, monotonic()))
-        self.received.append((self.tick, src, smap.seq, len(data)))
-        if smap.sender != src or src not in self.rx_subs or smap.seq <= self.last_seq.get(src, -1):
-            self.ignored += 1
-            return
+        self.received.append((self.tick, src, smap.seq, len(data), hashlib.sha256(data).hexdigest()[:16]))
         self.pending.setdefault(src, []).append(smap)
 
-    def take_maps(self, k: int) -> dict[str, SensingMap]:
-        """Per subscribed source, the newest map with seq <= k not yet given; later seqs wait for their tick."""
+    def take_maps(self, k: int, t: float | None = None) -> dict[str, SensingMap]:
+        """Per subscribed source, the newest map with seq <= k not yet given; later seqs wait for their tick.
+        At time ``t`` [s], a map older than ``[v2v] max_map_age_s`` is stale: rejected, not given."""
         v2v = {}
         for src, maps in list(self.pending.items()):
             now = [m for m in maps if m.seq <= k]
             self.pending[src] = [m for m in maps if m.seq > k]
             if src in self.rx_subs and now:
                 newest = max(now, key=lambda m: m.seq)
-                if newest.seq > self.last_seq.get(src, -1):
+                if t is not None and self.gate.stale(newest, t):
+                    self.rejected.add("rx", "stale", f"{src} map of t={newest.t:g} s at t={t:g} s "
+                                                     f"(max age {self.gate.max_age_s:g} s)")
+                elif newest.seq > self.last_seq.get(src, -1):
                     self.last_seq[src] = newest.seq
                     v2v[src] = newest
         return v2v
@@ -158,22 +250,24 @@ class VehicleNode:
     def on_frame(self, frame: SensorFrame) -> None:
         k = self.tick = frame.tick
         if self.tx_pub is not None:
-            if not self.wait_for(lambda: self.uplink_report >= k, self.wait_s) and not self.stopping.is_set():
+            if (not self.wait_for(lambda: self.uplink_report >= k or BRIDGE_ID in self.lost, self.wait_s)
+                    and not self.stopping.is_set()):
                 log(self.service, f"{self.vid}: tick {k}: no uplink report from the bridge; sending on the matching seen now")
             if self.tx_pub.matching_status.matching:  # on demand: no subscriber at the bridge, no encoding
-                data = encode(frame.map)
+                data = self.signer.seal(frame.map) if self.signer is not None else encode(frame.map)
                 if self.latency_probe:
                     self.latency["tx"].append((self.vid, frame.map.seq, monotonic()))
                 self.tx_pub.put(data)
                 if self.raw_pub is not None:
                     self.raw_pub.put(data)
         expect = [src for src in sorted(self.rx_subs) if src in self.connected_ids]
-        if expect and not self.wait_for(lambda: all((s, k) in self.reports for s in expect), self.wait_s):
+        if expect and not self.wait_for(lambda: all((s, k) in self.reports or self.gone(s) for s in expect),
+                                        self.wait_s):
             if not self.stopping.is_set():
-                missing = [s for s in expect if (s, k) not in self.reports]
+                missing = [s for s in expect if (s, k) not in self.reports and not self.gone(s)]
                 log(self.service, f"{self.vid}: tick {k}: no link report for {', '.join(missing)}; acting without")
         self.reports = {r for r in self.reports if r[1] > k}
-        v2v = self.take_maps(k)
+        v2v = self.take_maps(k, frame.t)
         control = self.agent.act(frame, v2v)
         decision = getattr(self.agent, "last_decision", None)
         if self.decision_pub is not None and decision is not None and decision.tick == k:
@@ -196,7 +290,7 @@ class VehicleNode:
 
     def report(self) -> dict:
         return {"vehicle": self.vid, "v2v_bytes": self.v2v_bytes, "v2v_messages": self.v2v_messages,
-                "ignored": self.ignored, "bad_messages": self.bad_messages,
+                "rejected": self.rejected.as_dict(), "lost": self.lost,
                 "received": [list(r) for r in self.received]}
 
     def write_latency(self, out: Path | None) -> None:
@@ -222,7 +316,34 @@ def build_parser(prog: str = "cpod-iov", ego: bool = False) -> argparse.Argument
         p.add_argument("--vehicle", required=True, help="the vehicle id in the scenario (an obstacle vehicle)")
     p.add_argument("--out", type=Path, default=None, help="run folder for this process's reports [CPOD_OUT]")
     p.add_argument("--latency-probe", action="store_true", help="benchmark: also put maps on a raw key and log times")
+    p.add_argument("--key-dir", type=Path, default=None,
+                   help="the map keys: <vehicle>.pub of every connected vehicle, <me>.key [CPOD_KEY_DIR; without "
+                        "either, INSECURE keys derived from the run id] (docs/security.md)")
     return p
+
+
+def load_keys(prog: str, args, scenario, vid: str) -> signing.KeyRing:
+    """The vehicle's keys (docs/security.md), or exit 2 naming the file at fault."""
+    try:
+        ring = signing.keyring_for(args, scenario, vid)
+    except signing.KeyDirError as e:
+        where = "--key-dir" if getattr(args, "key_dir", None) else signing.KEY_DIR_ENV
+        print(f"{prog}: error: {where}: {e}", file=sys.stderr)
+        sys.exit(2)
+    if ring.insecure:
+        log(prog, f"{vid}: INSECURE: no --key-dir or {signing.KEY_DIR_ENV}: V2V map keys derived from the run id "
+                  f"(anyone who knows it can forge maps); see docs/security.md")
+    return ring
+
+
+def write_report(out: Path | None, name: str, report: dict) -> None:
+    """``<out>/<name>``, whole or not at all (the world polls for it at the end of the run)."""
+    if out is None:
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / (name + ".tmp")
+    tmp.write_text(json.dumps(report))
+    tmp.replace(out / name)
 
 
 def load_trial(prog: str, args):
@@ -259,12 +380,16 @@ def main(argv=None) -> int:
     except AgentUnavailable as e:
         print(f"cpod-iov: error: {e}", file=sys.stderr)
         return 2
+    keyring = load_keys("cpod-iov", args, scenario, args.vehicle)
     # session, wiring
-    session = open_session(args)
-    node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe)
+    session = open_session(args, "cpod-iov")
+    node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)
     # loop, shutdown
     try:
-        return node.run()
+        code = node.run()
+        if node.done_tick is not None:  # what it rejected, for the world's results.json
+            write_report(out_dir(args), f"iov-{node.vid}.json", {"vehicle": node.vid, "rejected": node.rejected.as_dict()})
+        return code
     finally:
         node.write_latency(out_dir(args))
         node.close()

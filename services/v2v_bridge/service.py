@@ -14,21 +14,26 @@ encoded at the source. Per tick k, in two phases (docs/services.md, "Lockstep an
   (:mod:`cpod_common.link_model`; range from the world's truth, see below), put the delivered maps on rx, then
   put ``LinkStats(src, dst, k)`` for each open link: the receiver acts once it holds these reports.
 
+A vehicle whose liveliness token goes away mid-run is *gone* (docs/faults.md): the bridge waits for
+neither its Control nor its map any more, and its links as a source close (no more reports for them).
+
 Range uses the true positions of the tick (``world/truth``), exactly as the in-process Simulation does; the
 bridge stands for the radio channel, which is part of the environment. No vehicle reads the truth.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
 from pathlib import Path
 
-from cpod_common import scenarios
+from cpod_common import scenarios, signing
 from cpod_common.keys import Keys
 from cpod_common.link_model import Link, link_rng
 from cpod_common.messages import Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode
+from cpod_common.rejections import Rejections
 from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
 from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
@@ -36,12 +41,14 @@ from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_ar
                                    parse_or_exit, payload)
 
 SERVICE = "v2v_bridge"
+BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
+KEY_KINDS = {"map": "tx", "truth": "truth", "control": "control", "tick": "tick", "alive": "alive"}
 REALTIME_WAIT_SHARE = 0.3  # realtime: wait at most this share of a tick for late maps [dt]
 VEHICLE_SERVICES = ("ego", "iov")
 
 
 class Bridge:
-    def __init__(self, args, session, scenario, rec=None):
+    def __init__(self, args, session, scenario, rec=None, keyring: signing.KeyRing | None = None):
         self.args, self.session, self.scenario = args, session, scenario
         self.rec = rec  # the Rerun recording (bytes per link, links opening and closing), or None
         self.keys = keys = Keys(args.run_id)
@@ -68,8 +75,11 @@ class Bridge:
         self.tick_at: dict[int, float] = {}  # when the world's Tick of a tick arrived [monotonic s]
         self.done_tick: int | None = None
         self.uplink = {s: [0, 0, 0] for s in self.sources}  # bytes total, bytes this tick, messages
-        self.unexpected = 0  # maps for a tick already delivered
-        self.bad_messages = 0
+        self.rejected = Rejections(lambda text: log(SERVICE, text))  # docs/security.md
+        # a map is taken only signed by its source's key (cpod_common.signing): a forged one is neither
+        # delivered nor metered
+        self.gate = signing.MapGate(keyring if keyring is not None else signing.keyring_for(args, scenario, None),
+                                    args.run_id)
         # wiring
         self.stats_pub = session.declare_publisher(keys.v2v_stats())
         self.rx_pubs = {(s, d): session.declare_publisher(keys.v2v_rx(d, s)) for (s, d) in self.links}
@@ -88,54 +98,91 @@ class Bridge:
             return
         try:
             if kind == "map":
-                src, data = value
-                k = self._seq(data)
-                if k <= self.delivered:  # too late for its tick (realtime, or a source past its timeout)
-                    self.unexpected += 1
-                self.maps[(src, k)] = data
-                up = self.uplink[src]
-                up[0] += len(data)
-                up[1] += len(data)
-                up[2] += 1
+                self.on_map(*value)
             elif kind == "truth":
-                gt = decode_as(payload(value), GroundTruth)
-                self.truth[gt.tick] = {v.id: (v.x, v.y) for v in gt.vehicles}
-                self.truth_at[gt.tick] = monotonic()
+                self.on_truth(decode_as(payload(value), GroundTruth))
             elif kind == "control":
-                c = decode_as(payload(value), Control)
-                self.controls.setdefault(c.tick, set()).add(c.vehicle)
+                self.on_control(self.keys.parse_control(value.key_expr), decode_as(payload(value), Control))
             elif kind == "tick":
-                t = decode_as(payload(value), Tick)
-                self.world_tick = max(self.world_tick, t.tick)
-                self.tick_at.setdefault(t.tick, monotonic())
-                if t.done:
-                    self.done_tick = t.tick
+                self.on_tick(decode_as(payload(value), Tick))
             elif kind == "alive":
                 service, vid = self.keys.parse_alive(value.key_expr)
                 if service in VEHICLE_SERVICES:
                     (self.alive.add if is_put(value) else self.alive.discard)(vid)
-        except (MessageError, ValueError) as e:
-            self.bad_messages += 1
-            log(SERVICE, f"ignored a bad {kind} message: {e}")
+        except MessageError as e:
+            self.rejected.error(KEY_KINDS.get(kind, kind), e)
+        except ValueError as e:  # a key that does not parse
+            self.rejected.add(KEY_KINDS.get(kind, kind), "invalid", str(e))
 
-    @staticmethod
-    def _seq(data: bytes) -> int:
-        from cpod_common.messages import SensingMap
+    # The semantic checks (docs/security.md): a valid message with a wrong sender, tick or seq is rejected and
+    # counted, and changes nothing.
+    def on_map(self, src: str, data: bytes) -> None:
+        """A map on ``v2v/tx/<src>``: signed by src, of the settled tick (or the next), not seen before."""
+        smap, reason, detail = self.gate.check(src, data)
+        if smap is None:
+            self.rejected.add("tx", reason, detail)
+            return
+        k = smap.seq
+        if k <= self.delivered:  # its tick is closed: an old replay, or a source past its timeout
+            self.rejected.add("tx", "late", f"{src} map seq {k}, tick {self.delivered} already delivered")
+        elif (src, k) in self.maps:
+            self.rejected.add("tx", "replay", f"{src} map seq {k} again")
+        elif k > self.settled + 1:
+            self.rejected.add("tx", "wrong_tick", f"{src} map seq {k} at settled tick {self.settled}")
+        else:
+            self.maps[(src, k)] = data
+            up = self.uplink[src]
+            up[0] += len(data)
+            up[1] += len(data)
+            up[2] += 1
 
-        return decode_as(data, SensingMap).seq
+    def on_truth(self, gt: GroundTruth) -> None:
+        # the world puts a tick's truth right after its Tick (one session, in order)
+        if gt.tick != self.world_tick:
+            self.rejected.add("truth", "wrong_tick", f"truth of tick {gt.tick} at world tick {self.world_tick}")
+        elif gt.tick in self.truth or gt.tick <= self.delivered:
+            self.rejected.add("truth", "replay", f"truth of tick {gt.tick} again")
+        else:
+            self.truth[gt.tick] = {v.id: (v.x, v.y) for v in gt.vehicles}
+            self.truth_at[gt.tick] = monotonic()
+
+    def on_control(self, vid: str, c: Control) -> None:
+        if c.vehicle != vid or vid not in self.ids:
+            self.rejected.add("control", "wrong_sender", f"a Control of {c.vehicle!r} on the key of {vid!r}")
+        elif c.tick < self.settled:  # settle k took the Controls of k - 1
+            self.rejected.add("control", "late", f"Control {c.tick} of {vid} at settled tick {self.settled}")
+        elif c.tick > max(self.world_tick, self.settled) + 2:
+            self.rejected.add("control", "wrong_tick", f"Control {c.tick} of {vid} at world tick {self.world_tick}")
+        else:
+            self.controls.setdefault(c.tick, set()).add(c.vehicle)
+
+    def on_tick(self, t: Tick) -> None:
+        # each Tick in turn (the first seen, then +1); the world's closing Tick may repeat the last tick
+        if self.world_tick >= 0 and t.tick != self.world_tick + 1 and not (t.done and t.tick == self.world_tick):
+            self.rejected.add("tick", "replay" if t.tick <= self.world_tick else "wrong_tick",
+                              f"Tick {t.tick} after {self.world_tick}")
+            return
+        self.world_tick = t.tick
+        self.tick_at.setdefault(t.tick, monotonic())
+        if t.done:
+            self.done_tick = t.tick
 
     # ------------------------------------------------------------------ phases
+    def present(self) -> set[str]:
+        """The vehicles still there: a gone vehicle's Control and map are not waited for (docs/faults.md)."""
+        return set(self.ids) & self.alive
+
     def settle_ready(self, k: int) -> bool:
         if k == 0:
             return set(self.ids) <= self.alive or self.done_tick is not None
-        if set(self.ids) <= self.controls.get(k - 1, set()) or self.done_tick is not None:
+        if self.present() <= self.controls.get(k - 1, set()) or self.done_tick is not None:
             return True
         # the world moved on without a vehicle: its Control may still be on the way here, so wait a little
         return k in self.tick_at and monotonic() - self.tick_at[k] >= self.wait_s
 
     def settle(self, k: int) -> None:
         """Fix the link state for tick k from the rx matching status; report per source."""
-        now_open = {link for link, pub in self.rx_pubs.items() if pub.matching_status.matching}
+        now_open = {link for link, pub in self.rx_pubs.items() if pub.matching_status.matching and link[0] in self.alive}
         if self.rec is not None and now_open != self.open:
             set_time(self.rec, k, k * self.scenario.sim.dt)
             for src, dst in sorted(now_open ^ self.open):
@@ -162,13 +209,13 @@ class Bridge:
     def deliver_ready(self, k: int) -> bool:
         if k not in self.truth:
             return False
-        if all((s, k) in self.maps for s in self.expect):
+        if all((s, k) in self.maps or s not in self.alive for s in self.expect):
             return True
         return monotonic() - self.truth_at[k] >= self.wait_s
 
     def deliver(self, k: int) -> None:
         pos = self.truth[k]
-        missing = [s for s in sorted(self.expect) if (s, k) not in self.maps]
+        missing = [s for s in sorted(self.expect) if (s, k) not in self.maps and s in self.alive]
         if missing:
             log(SERVICE, f"tick {k}: no map from {', '.join(missing)} in time")
         for src, dst in sorted(self.open):
@@ -239,7 +286,10 @@ def build_parser():
                                                           "from the scenario; forwards on demand; meters bytes.")
     add_transport_args(p)
     add_clock_args(p)
-    p.add_argument("--out", type=Path, default=None, help="run folder for the recording [CPOD_OUT]")
+    p.add_argument("--out", type=Path, default=None, help="run folder for the recording and v2v_bridge.json [CPOD_OUT]")
+    p.add_argument("--key-dir", type=Path, default=None,
+                   help="the map keys: <vehicle>.pub of every connected vehicle [CPOD_KEY_DIR; without either, "
+                        "INSECURE keys derived from the run id] (docs/security.md)")
     add_recording_args(p)
     return p
 
@@ -253,14 +303,28 @@ def main(argv=None) -> int:
         print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
         return 2
     out = args.out or (Path(os.environ["CPOD_OUT"]) if os.environ.get("CPOD_OUT") else None)
+    try:
+        keyring = signing.keyring_for(args, scenario, None)
+    except signing.KeyDirError as e:
+        print(f"cpod-v2v-bridge: error: {'--key-dir' if args.key_dir else signing.KEY_DIR_ENV}: {e}", file=sys.stderr)
+        return 2
+    if keyring.insecure:
+        log(SERVICE, f"INSECURE: no --key-dir or {signing.KEY_DIR_ENV}: V2V map keys derived from the run id "
+                     f"(anyone who knows it can forge maps); see docs/security.md")
     record, connect = recording_options(args)
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
     # session, wiring
-    session = open_session(args)
-    bridge = Bridge(args, session, scenario, rec)
+    session = open_session(args, "cpod-v2v-bridge")
+    bridge = Bridge(args, session, scenario, rec, keyring=keyring)
     # loop, shutdown
     try:
-        return bridge.run()
+        code = bridge.run()
+        if bridge.done_tick is not None and out is not None:  # what it rejected, for the world's results.json
+            out.mkdir(parents=True, exist_ok=True)
+            tmp = out / (BRIDGE_REPORT + ".tmp")
+            tmp.write_text(json.dumps({"rejected": bridge.rejected.as_dict()}))
+            tmp.replace(out / BRIDGE_REPORT)
+        return code
     finally:
         bridge.close()
         close_recording(rec)

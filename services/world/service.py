@@ -11,6 +11,11 @@ every SensorFrame, then collects the Controls of tick k:
 
 At the end it puts a Tick with ``done``, waits for the bridge's last reports and the ego's byte count, and
 writes ``<out>/results.json``.
+
+Faults (docs/faults.md): an obstacle vehicle whose liveliness token goes away mid-run is *lost*: the world
+stops waiting for it and brakes it to a stop (it stays in the world as an obstacle); the event goes into
+``results.json`` and the recording. When the ego is lost and its Control is missing at the tick timeout,
+the run ends with one error line, partial results and exit code 4. A signal ends the run with partial results.
 """
 
 from __future__ import annotations
@@ -23,11 +28,12 @@ from pathlib import Path
 
 from cpod_common import scenarios
 from cpod_common.keys import Keys
-from cpod_common.launcher import RunLog, finite_or_null
+from cpod_common.launcher import RunLog, end_reason, finite_or_null
 from cpod_common.messages import Control, Decision, LinkStats, MessageError, Tick, decode_as, encode
 from cpod_common.metrics import RunRecorder
-from cpod_common.recording import (WorldRecording, add_recording_args, blueprint, close_recording, open_recording,
-                                   recording_options)
+from cpod_common.rejections import Rejections, summary as rejected_summary
+from cpod_common.recording import (WorldRecording, add_recording_args, blueprint, close_recording, log_event,
+                                   open_recording, recording_options, set_time)
 from cpod_common.sensing import visibility
 from cpod_common.simulation import iov_of
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, add_clock_args, add_transport_args,
@@ -36,8 +42,12 @@ from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser
 from cpod_common.world import World
 
 SERVICE = "world"
+EXIT_EGO_LOST = 4  # the ego went away mid-run; results.json is partial
+FAILSAFE_DECEL = 4.0  # a lost vehicle's fail-safe braking, to a stop, steering held [m/s²] (docs/faults.md)
 FINAL_WAIT_S = 5.0  # at the end: how long to wait for the bridge's last reports and the ego's count [s]
 EGO_REPORT = "ego.json"
+BRIDGE_REPORT = "v2v_bridge.json"
+STATS_BEHIND = 3  # LinkStats of a tick more than this far behind the world's are rejected (late) [ticks]
 
 
 class WorldNode:
@@ -62,7 +72,18 @@ class WorldNode:
         self.final_reports: set[str] = set()
         self.done_tick: int | None = None
         self.stale_controls = 0  # Controls of a tick already stepped (held instead)
-        self.bad_messages = 0
+        # faults (docs/faults.md): services whose liveliness went away after tick 0
+        self.started = False
+        self.lost: dict[str, int] = {}  # vehicle or bridge id -> the tick it was noticed at
+        self.lost_at: dict[str, float] = {}  # -> when [monotonic s]
+        self.events: list[dict] = []
+        self.error: str | None = None  # why the run ended early (the ego lost)
+        self.wall_s: float | None = None
+        self.rejected = Rejections(lambda text: log(SERVICE, text))  # docs/security.md
+        self.stats_tick: dict[tuple[str, str], int] = {}  # per link (or uplink), the newest LinkStats tick taken
+        if out is not None:  # an earlier run's reports (rejected_entry waits for this run's)
+            for name in [BRIDGE_REPORT] + [f"iov-{v}.json" for v in self.world.ids if v != self.ego]:
+                (out / name).unlink(missing_ok=True)
         # wiring
         self.tick_pub = session.declare_publisher(keys.tick())
         self.truth_pub = session.declare_publisher(keys.truth())
@@ -88,27 +109,79 @@ class WorldNode:
             return
         try:
             if kind == "control":
-                c = decode_as(payload(value), Control)
-                if c.tick < self.world.tick:
-                    self.stale_controls += 1
-                else:
-                    self.controls.setdefault(c.tick, {})[c.vehicle] = c
+                self.on_control(self.keys.parse_control(value.key_expr), decode_as(payload(value), Control))
             elif kind == "decision":
-                d = decode_as(payload(value), Decision)
-                self.decisions[d.tick] = d
+                self.on_decision(decode_as(payload(value), Decision))
             elif kind == "stats":
-                st = decode_as(payload(value), LinkStats)
-                if st.dst == BRIDGE_ID:
-                    if self.done_tick is not None and st.tick >= self.done_tick:
-                        self.final_reports.add(st.src)
-                else:
-                    self.link_totals[(st.src, st.dst)] = max(self.link_totals.get((st.src, st.dst), 0), st.bytes_total)
+                self.on_stats(decode_as(payload(value), LinkStats))
             elif kind == "alive":
                 service, vid = self.keys.parse_alive(value.key_expr)
                 (self.alive.add if is_put(value) else self.alive.discard)((service, vid))
-        except (MessageError, ValueError) as e:
-            self.bad_messages += 1
-            log(SERVICE, f"ignored a bad {kind} message: {e}")
+        except MessageError as e:
+            self.rejected.error(kind, e)
+        except ValueError as e:  # a key that does not parse
+            self.rejected.add(kind, "invalid", str(e))
+
+    # The semantic checks (docs/security.md): a valid message with a wrong sender, tick or seq is rejected and
+    # counted, never held, and changes nothing. The tick collected is ``world.tick``.
+    def on_control(self, vid: str, c: Control) -> None:
+        k = self.world.tick
+        if c.vehicle != vid or vid not in self.world.ids:
+            self.rejected.add("control", "wrong_sender", f"a Control of {c.vehicle!r} on the key of {vid!r}")
+        elif c.tick < k:  # a tick already stepped: a late Control, or an old replay (held instead)
+            self.stale_controls += 1
+            self.rejected.add("control", "late", f"Control {c.tick} of {vid} at tick {k}")
+        elif c.tick > k:
+            self.rejected.add("control", "wrong_tick", f"Control {c.tick} of {vid} at tick {k}")
+        elif vid in self.controls.get(k, {}):
+            self.rejected.add("control", "replay", f"a second Control {k} of {vid}")
+        else:
+            self.controls.setdefault(k, {})[vid] = c
+
+    def on_decision(self, d: Decision) -> None:
+        k = self.world.tick
+        if d.vehicle != self.ego:
+            self.rejected.add("decision", "wrong_sender", f"a Decision of {d.vehicle!r}")
+        elif d.tick != k:  # the ego puts Decision k before its Control k
+            self.rejected.add("decision", "late" if d.tick < k else "wrong_tick", f"Decision {d.tick} at tick {k}")
+        elif k in self.decisions:
+            self.rejected.add("decision", "replay", f"a second Decision {k}")
+        else:
+            self.decisions[k] = d
+
+    def on_stats(self, st: LinkStats) -> None:
+        link = (st.src, st.dst)
+        if st.src not in self.sources or st.src == st.dst or (st.dst != BRIDGE_ID and st.dst not in self.world.ids):
+            self.rejected.add("stats", "wrong_sender", f"LinkStats {st.src!r} -> {st.dst!r}")
+        elif st.tick > self.world.tick + 1:  # the bridge reports tick k once the truth k is out (uplink: k + 1)
+            self.rejected.add("stats", "wrong_tick", f"LinkStats of tick {st.tick} at tick {self.world.tick}")
+        elif st.tick < self.world.tick - STATS_BEHIND:  # a replay of an old tick (the bridge is never this far behind)
+            self.rejected.add("stats", "late", f"LinkStats of tick {st.tick} at tick {self.world.tick}")
+        elif st.tick <= self.stats_tick.get(link, -1):
+            self.rejected.add("stats", "replay", f"LinkStats {st.src} -> {st.dst} of tick {st.tick} again")
+        else:
+            self.stats_tick[link] = st.tick
+            if st.dst == BRIDGE_ID:
+                if self.done_tick is not None and st.tick >= self.done_tick:
+                    self.final_reports.add(st.src)
+            else:
+                self.link_totals[link] = max(self.link_totals.get(link, 0), st.bytes_total)
+
+    def rejected_entry(self, ego: dict | None, wait: bool) -> dict:
+        """``results.json``'s ``rejected``: per service {"<key>/<reason>": count} (None: no report), and the total.
+        The bridge and the obstacle vehicles write theirs at the end of the run (``<out>/<name>.json``)."""
+        per = {"world": self.rejected.as_dict(), "ego": (ego or {}).get("rejected")}
+        names = {BRIDGE_REPORT: BRIDGE_ID} | {f"iov-{vid}.json": vid for vid in self.world.ids if vid != self.ego}
+        deadline = monotonic() + (FINAL_WAIT_S if wait else 0.0)
+        for name, vid in names.items():
+            path = None if self.out is None else self.out / name
+            while path is not None and not path.is_file() and vid not in self.lost and monotonic() < deadline:
+                time.sleep(0.01)
+            try:
+                per[name.removesuffix(".json")] = json.loads(path.read_text()).get("rejected")
+            except (OSError, ValueError, AttributeError, TypeError):
+                per[name.removesuffix(".json")] = None
+        return rejected_summary(per)
 
     def wait_for(self, ready, deadline: float) -> bool:
         """Handle events until ``ready()`` or ``deadline`` (monotonic); False on a timeout or a stop."""
@@ -126,6 +199,7 @@ class WorldNode:
 
     def publish_tick(self, frames):
         w = self.world
+        self.last_published = w.tick
         self.tick_pub.put(encode(Tick(w.tick, w.t, w.dt, False)))
         truth = w.truth()
         self.truth_pub.put(encode(truth))  # before the frames: the bridge needs it for this tick's range
@@ -152,6 +226,39 @@ class WorldNode:
             print("   t[s]  " + "  ".join(f"{v:>16s}" for v in w.ids) + "   ego-iov gap[m]", flush=True)
         t0 = monotonic()
         self.wall_start = time.perf_counter()
+        self.started = True
+        try:
+            return self._loop(quiet, lockstep, per_second, t0)
+        finally:
+            self.wall_s = time.perf_counter() - self.wall_start
+
+    def note_losses(self, k: int) -> None:
+        """Every service of the run whose liveliness token went away is lost from tick ``k`` on (for good)."""
+        if not self.started:
+            return
+        for service, vid in sorted(self.required() - self.alive):
+            if vid in self.lost:
+                continue
+            self.lost[vid], self.lost_at[vid] = k, monotonic()
+            kind = "bridge_lost" if service == "v2v_bridge" else "vehicle_lost"
+            self.events.append({"tick": k, "kind": kind, ("service" if service == "v2v_bridge" else "vehicle"): vid})
+            what = ("the ego: the run ends at the tick timeout" if vid == self.ego else
+                    "the V2V bridge: no more V2V" if service == "v2v_bridge" else
+                    f"brakes to a stop at {FAILSAFE_DECEL:g} m/s², an obstacle")
+            log(SERVICE, f"tick {k}: lost {service}/{vid} (liveliness): {what}")
+            if self.rec is not None:
+                set_time(self.rec, k, k * self.world.dt)
+                log_event(self.rec, SERVICE, f"tick {k}: {kind.replace('_', ' ')}: {vid} ({what})", "ERROR",
+                          (255, 120, 0))
+
+    def controls_in(self, k: int, got: dict) -> bool:
+        """Tick k may step: every vehicle's Control is here, but for lost obstacle vehicles (the ego is always
+        waited for, up to the timeout)."""
+        self.note_losses(k)
+        return all(vid in got for vid in self.world.ids if vid == self.ego or vid not in self.lost)
+
+    def _loop(self, quiet: bool, lockstep: bool, per_second: int, t0: float) -> bool:
+        w = self.world
         while not self.done():
             if self.stopping.is_set():
                 return False
@@ -164,10 +271,19 @@ class WorldNode:
                 self.record_scene(truth)
             deadline = monotonic() + self.args.tick_timeout_s if lockstep else t0 + (k + 1) * w.dt
             got = self.controls.setdefault(k, {})
-            self.wait_for(lambda: len(got) == len(w.ids), deadline)
+            self.wait_for(lambda: self.controls_in(k, got), deadline)
             if self.stopping.is_set():
                 return False
+            self.note_losses(k)
             controls = dict(self.controls.pop(k, {}))
+            if self.ego in self.lost and self.ego not in controls and (
+                    lockstep or monotonic() - self.lost_at[self.ego] >= self.args.tick_timeout_s):
+                self.error = (f"tick {k}: lost the ego (ego/{self.ego}: no liveliness token, no Control within "
+                              f"{self.args.tick_timeout_s:g} s); the run ends with partial results")
+                return False
+            for vid in self.lost:  # fail-safe: a lost vehicle brakes to a stop, steering held
+                if vid in w.controls and vid not in controls:
+                    controls[vid] = Control(vid, k, -FAILSAFE_DECEL, w.controls[vid].steer)
             late = [vid for vid in w.ids if vid not in controls]
             if late:
                 log(SERVICE, f"tick {k}: no Control from {', '.join(late)} in time; holding the last command")
@@ -190,17 +306,25 @@ class WorldNode:
                 print(f"  {w.t:5.1f}  {cells}   {gap:6.1f}", flush=True)
             if not lockstep:
                 self.wait_for(lambda: False, t0 + (k + 1) * w.dt)  # hold the wall clock; late Controls are stale
-        self.wall_s = time.perf_counter() - self.wall_start
-        if self.recording is not None:
-            self.record_end()
         return True
 
-    def record_end(self) -> None:
+    def end_reason(self, interrupted: bool) -> str:
+        w = self.world
+        if self.error is not None:
+            return "ego_lost"
+        if interrupted:
+            return "signal"
+        return end_reason(w, self.ego, self.goal_s)
+
+    def record_end(self, interrupted: bool = False) -> None:
         """The last state (tick N, after the last step) and why the run ended."""
+        if self.recording is None:
+            return
         w = self.world
         self.record_scene(w.truth())
-        why = ("the ego collided" if w.ego_collided() else "the ego reached its goal" if w.s[self.ego] >= self.goal_s
-               else "time limit")
+        why = {"ego_lost": "the ego was lost (partial results)", "signal": "stopped by a signal (partial results)",
+               "collision": "the ego collided", "goal": "the ego reached its goal",
+               "time_limit": "time limit"}[self.end_reason(interrupted)]
         self.recording.end(w.tick, w.t, why)
 
     def done(self) -> bool:
@@ -211,9 +335,19 @@ class WorldNode:
     def finish(self) -> None:
         """Tell every service the run is over, and collect the bridge's last reports."""
         w = self.world
-        self.done_tick = w.tick
-        self.tick_pub.put(encode(Tick(w.tick, w.t, w.dt, True)))
-        self.wait_for(lambda: set(self.sources) <= self.final_reports, monotonic() + FINAL_WAIT_S)
+        # the done Tick is always the next in the sequence: after an early end (a signal, the ego lost) the Tick
+        # of w.tick is already out, and receivers take each Tick number once, in turn
+        n = max(w.tick, getattr(self, "last_published", -1) + 1)
+        self.done_tick = n
+        self.tick_pub.put(encode(Tick(n, n * w.dt, w.dt, True)))
+        self.wait_for(lambda: set(self.sources) <= self.final_reports | self.reported_since(n) or BRIDGE_ID in self.lost,
+                      monotonic() + FINAL_WAIT_S)
+
+    def reported_since(self, n: int) -> set[str]:
+        """The sources whose uplink report of tick ``n`` or later is already here: with a vehicle lost, the bridge
+        may have settled that tick before the done Tick (it waits for no Control of the vehicle lost)."""
+        stats = getattr(self, "stats_tick", {})
+        return {s for s in self.sources if stats.get((s, BRIDGE_ID), -1) >= n}
 
     def ego_report(self) -> dict | None:
         if self.out is None:
@@ -231,21 +365,23 @@ class WorldNode:
         w, sc = self.world, self.scenario
         bridge_bytes = sum(self.link_totals.values())
         self.recorder.v2v_bytes = bridge_bytes
-        ego = self.ego_report() if not interrupted else None
+        partial = interrupted or self.error is not None
+        ego = self.ego_report() if not partial else None
         sim_s = w.tick * w.dt
-        wall = getattr(self, "wall_s", None)
+        wall = self.wall_s
         return self.log.results(
             scenario=sc.name, mode=(ego or {}).get("mode", os.environ.get("CPOD_EGO_MODE")), seed=self.args.seed,
             ticks=w.tick, collisions=list(w.collisions), metrics=self.recorder.summary(len(w.collisions)),
             late=list(w.late), v2v_bytes_bridge=bridge_bytes,
-            v2v_bytes_ego=(ego or {}).get("v2v_bytes"),
+            v2v_bytes_ego=(ego or {}).get("v2v_bytes"), end_reason=self.end_reason(interrupted), partial=partial,
+            events=self.events, lost=self.lost, error=self.error,
             extra={"engine": "distributed", "clock": self.args.clock, "run_id": self.args.run_id,
                    "interrupted": interrupted, "sim_s": sim_s,
                    "wall_s": round(wall, 3) if wall else None,
                    "realtime_factor": round(sim_s / wall, 2) if wall else None,
                    "links": {f"{s}->{d}": b for (s, d), b in sorted(self.link_totals.items())},
                    "ego_v2v": {k: ego[k] for k in ("v2v_messages", "ignored", "bad_messages") if k in ego} if ego else None,
-                   "world_bad_messages": self.bad_messages, "stale_controls": self.stale_controls})
+                   "stale_controls": self.stale_controls, "rejected": self.rejected_entry(ego, wait=not partial)})
 
     def close(self) -> None:
         for sub in self.subs:
@@ -264,15 +400,33 @@ def build_parser():
     p.add_argument("--out", type=Path, default=None, help="run folder for results.json [CPOD_OUT, default runs/<run_id>]")
     p.add_argument("--startup-timeout-s", type=float, default=None,
                    help="how long to wait for every service before tick 0 [CPOD_STARTUP_TIMEOUT_S, default 30]")
+    p.add_argument("--start-delay-s", default=None,
+                   help="once every service is up, wait this long before tick 0: time for a viewer or an attached "
+                        "tool (cpod_common.hostile) to connect [CPOD_START_DELAY_S, default 0]")
     p.add_argument("--quiet", action="store_true", help="no line per simulated second")
     add_recording_args(p)
     return p
+
+
+def start_delay(args) -> float:
+    """``--start-delay-s`` or ``CPOD_START_DELAY_S``: a finite number >= 0, or exit 2 naming it."""
+    where, text = ("--start-delay-s", args.start_delay_s) if args.start_delay_s is not None else \
+        ("CPOD_START_DELAY_S", os.environ.get("CPOD_START_DELAY_S") or "0")
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 <= value < float("inf"):
+        print(f"cpod-world: error: {where}: expected a non-negative number of seconds, got {text!r}", file=sys.stderr)
+        sys.exit(2)
+    return value
 
 
 def main(argv=None) -> int:
     # config
     args = parse_or_exit(build_parser(), argv)
     startup = args.startup_timeout_s or float(os.environ.get("CPOD_STARTUP_TIMEOUT_S") or 30.0)
+    delay = start_delay(args)
     out = args.out or (Path(os.environ["CPOD_OUT"]) if os.environ.get("CPOD_OUT") else Path("runs") / args.run_id)
     try:
         scenario = scenarios.load(args.scenario)
@@ -281,7 +435,7 @@ def main(argv=None) -> int:
         return 2
     trial = scenario.draw(args.seed)
     # session, wiring
-    session = open_session(args)
+    session = open_session(args, "cpod-world")
     node = WorldNode(args, session, scenario, trial, out)
     try:
         missing = node.wait_for_peers(startup)
@@ -292,14 +446,22 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             node.finish()
             return EXIT_STARTUP
+        if delay > 0 and not node.wait_for(lambda: False, monotonic() + delay) and node.stopping.is_set():
+            return 0
         # loop
         completed = node.run(args.quiet)
+        interrupted = not completed and node.error is None
+        node.record_end(interrupted)
+        if node.error is not None:
+            print(f"cpod-world: error: {node.error}", file=sys.stderr, flush=True)
         node.finish()
-        # shutdown: the results
-        res = node.results(interrupted=not completed)
+        # shutdown: the results (partial when stopped early: docs/faults.md)
+        res = node.results(interrupted=interrupted)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "results.json").write_text(json.dumps(finite_or_null(res), indent=2) + "\n")
+        tmp = out / "results.json.tmp"
+        tmp.write_text(json.dumps(finite_or_null(res), indent=2) + "\n")
+        tmp.replace(out / "results.json")  # whole or not at all, even when killed while writing
         log(SERVICE, f"results: {out / 'results.json'}")
-        return 0
+        return EXIT_EGO_LOST if node.error is not None else 0
     finally:
         node.close()

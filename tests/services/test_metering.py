@@ -21,7 +21,7 @@ def check(res, ego, expect: str):
     ticks = res["ticks"]
     received = [r[2] for r in ego["received"]]  # the seq (= the tick of the map) of each map that came in
     assert res["v2v_bytes_bridge"] == res["v2v_bytes_ego"] == sum(r[3] for r in ego["received"])
-    assert sorted(set(received)) == received and ego["ignored"] == 0  # one map a tick at most, in order
+    assert sorted(set(received)) == received and ego["rejected"] == {}  # one map a tick at most, in order
     assert set(received) == active_after(res["decisions"], ticks)  # exactly the ticks after an ACTIVE decision
     if expect == "none":
         assert res["v2v_bytes_bridge"] == 0

@@ -1,0 +1,378 @@
+"""A hostile publisher: a corpus of bad messages on every key the services subscribe to, during a run.
+
+    python -m cpod_common.hostile --attach runs/<run>        # a `cpod run` in progress (its endpoints.json)
+    python -m cpod_common.hostile --run-id ID --scenario S --connect tcp/127.0.0.1:7447   # any deployment
+    ... [--seed N] [--impostor] [--out hostile.json]
+
+It joins the run's Zenoh network as one more peer (or client), holds no liveliness token, and subscribes only
+to ``world/tick`` (its pace) and ``v2v/tx/*`` (genuine signed maps to replay later; it never subscribes to
+an rx key, which would open a V2V link at the bridge). From world tick ``--start-tick`` on, for every tick it
+puts one message on each target key, of a kind taken in turn from the corpus:
+
+``truncated`` (a valid message cut short), ``random_bytes``, ``wrong_type`` (a field of the wrong type),
+``nan_inf``, ``huge_array`` (600 entries, over the 512 allowed), ``unknown_schema`` (``v`` not 1), ``wrong_kind``
+(a valid message of another kind; on map keys an unsigned SensingMap), and valid messages with a
+``wrong_sender``, a ``wrong_tick`` (1000 ticks ahead) or an ``old_tick`` (20 ticks back; on map keys a genuine
+signed map of then, replayed); on map keys also ``forged`` (a fresh map signed by the publisher's own key);
+and once every 25 ticks one ``too_large`` payload (over 1 MiB) on one key in turn.
+
+Target keys: every vehicle's sensors and control (and the control key of a vehicle that does not exist),
+the ego's decision, the tx key of every connected vehicle, the rx key of every link, stats, tick and truth.
+Liveliness is left out: a token carries no payload, and a forged token is the ACL's business (docs/security.md).
+
+``--impostor``: only ``forged`` maps, on ``v2v/rx/<ego>/<src>`` and ``v2v/tx/<src>`` of every connected
+``src``: the newest genuine map of the source with its positions moved 5 m, the next seq and time, signed by
+an impostor's key.
+
+Every random draw comes from ``default_rng([seed, 9, tick])``. It ends on the world's closing Tick (or
+SIGTERM) and writes ``--out``: how many it sent per ``<key>/<kind>``, the total, and the SHA-256 (first 16 hex
+digits) of every forged map, which the tests look for among the maps the ego accepted (``ego.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import sys
+import threading
+from collections import Counter
+from pathlib import Path
+
+import msgpack
+import numpy as np
+
+from . import scenarios, signing
+from .keys import Keys
+from .messages import (MAX_PAYLOAD, Control, Decision, GroundTruth, LinkStats, MessageError, ObjectState,
+                       OwnState, PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth, decode_as,
+                       encode)
+from .transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
+                        log, open_session, payload, resolve)
+
+HOSTILE_STREAM = 9
+SERVICE = "hostile"
+MAX_BACKLOG = 4  # with more events than this queued, the tick in hand is skipped: the attack keeps up with the run
+GENERIC = ("truncated", "random_bytes", "wrong_type", "nan_inf", "huge_array", "unknown_schema", "wrong_kind")
+SEMANTIC = ("wrong_sender", "wrong_tick", "old_tick")
+MAP_ONLY = ("forged",)
+AHEAD = 1000  # wrong_tick: this many ticks ahead (never a tick any service waits for)
+BACK = 20  # old_tick: this many ticks back
+HUGE = 600  # entries of a huge array (MAX_ITEMS is 512)
+TOO_LARGE_EVERY = 25  # ticks between two payloads over MAX_PAYLOAD
+
+
+def _cov() -> tuple:
+    return tuple(float(x) for x in np.diag([0.04, 0.04, 0.0004, 0.04]).ravel())
+
+
+class Corpus:
+    """Builds the messages of one tick for each target key."""
+
+    def __init__(self, scenario, run_id: str, seed: int, impostor_key):
+        self.sc, self.keys, self.seed = scenario, Keys(run_id), seed
+        self.ids = [v.id for v in scenario.vehicles]
+        self.ego = scenario.ego.id
+        self.connected = [v.id for v in scenario.vehicles if v.connected]
+        self.dt = scenario.sim.dt
+        self.key, self.run_id = impostor_key, run_id
+        self.captured: dict[str, dict[int, bytes]] = {src: {} for src in self.connected}  # src -> seq -> envelope
+        # target keys: (key expression, key kind, message type, the vehicle of the key or None)
+        t = [(self.keys.sensors(v), "sensors", SensorFrame, v) for v in self.ids]
+        t += [(self.keys.control(v), "control", Control, v) for v in self.ids + ["mallory"]]
+        t += [(self.keys.decision(self.ego), "decision", Decision, self.ego)]
+        t += [(self.keys.v2v_tx(s), "tx", SignedMapT, s) for s in self.connected]
+        t += [(self.keys.v2v_rx(d, s), "rx", SignedMapT, s) for s in self.connected for d in self.ids if d != s]
+        t += [(self.keys.v2v_stats(), "stats", LinkStats, None), (self.keys.tick(), "tick", Tick, None),
+              (self.keys.truth(), "truth", GroundTruth, None)]
+        self.targets = t
+
+    # ------------------------------------------------------------------ valid messages
+    def other(self, vid, rng) -> str:
+        return str(rng.choice([v for v in self.ids if v != vid] + ["mallory"]))
+
+    def smap(self, sender: str, tick: int, rng, n: int = 2) -> SensingMap:
+        objs = tuple(ObjectState(f"o{i}", float(rng.uniform(-40, 40)), float(rng.uniform(-40, 40)),
+                                 float(rng.uniform(-3, 3)), float(rng.uniform(0, 10)), 4.5, 1.8, _cov(), 0)
+                     for i in range(n))
+        return SensingMap(sender, tick, tick * self.dt, (float(rng.uniform(-50, 50)), float(rng.uniform(-50, 50)), 0.0),
+                          SensorSpec(50.0, 2 * math.pi), objs)
+
+    def valid(self, typ, vid, tick: int, rng, sender: str | None = None):
+        """A valid message of ``typ`` for the key's vehicle ``vid`` (or ``sender``) at ``tick``."""
+        who = sender or vid or self.ego
+        t = tick * self.dt
+        if typ is SensorFrame:
+            return SensorFrame(who, tick, t, OwnState(1.0, 2.0, 0.5, 3.0), self.smap(who, tick, rng))
+        if typ is Control:
+            return Control(who, tick, float(rng.uniform(-3, 3)), 0.0)
+        if typ is Decision:
+            return Decision(who, tick, t, "ACCELERATE", "ACTIVE", None, {}, PlannerStats(1, 0.0, 0.0, 0.0, 0.0))
+        if typ is LinkStats:
+            src = sender or str(rng.choice(self.connected))
+            dst = str(rng.choice([v for v in self.ids if v != src]))
+            return LinkStats(src, dst, tick, 10**9, 10**6, 10**5, 0)
+        if typ is Tick:
+            return Tick(tick, t, self.dt, True)
+        if typ is GroundTruth:
+            vs = tuple(VehicleTruth(v, "obstacle", float(rng.uniform(-50, 50)), 0.0, 0.0, 5.0, 4.5, 1.8, "NORMAL", "r")
+                       for v in self.ids)
+            return GroundTruth(tick, t, vs, ())
+        if typ is SignedMapT:
+            return self.smap(who, tick, rng)
+        raise AssertionError(typ)
+
+    def encoded(self, typ, vid, tick, rng, sender=None, signed=True) -> bytes:
+        msg = self.valid(typ, vid, tick, rng, sender)
+        if typ is SignedMapT and signed:
+            return self.seal(msg)
+        return encode(msg)
+
+    # ------------------------------------------------------------------ the corpus
+    def kinds(self, typ) -> tuple[str, ...]:
+        semantic = tuple(k for k in SEMANTIC if not (k == "wrong_sender" and typ in (Tick, GroundTruth)))
+        return GENERIC + semantic + (MAP_ONLY if typ is SignedMapT else ())
+
+    def message(self, kind: str, typ, vid, cur: int, rng) -> bytes | None:
+        """One message of ``kind`` for a key of ``typ``; None when there is nothing to send (no old map yet)."""
+        if kind == "truncated":
+            data = self.encoded(typ, vid, cur, rng)
+            return data[:int(rng.integers(1, len(data)))]
+        if kind == "random_bytes":
+            return rng.bytes(int(rng.integers(1, 257)))
+        if kind == "wrong_kind":
+            if typ is SignedMapT:
+                return encode(self.valid(typ, vid, cur + 1, rng))  # an unsigned map
+            other = Tick if typ is not Tick else Control
+            return encode(self.valid(other, vid, cur, rng))
+        if kind in ("wrong_type", "nan_inf", "huge_array", "unknown_schema"):
+            wire = self.wire(typ, vid, cur, rng)
+            if kind == "unknown_schema":
+                wire["v"] = [0, 2, 99, "1"][int(rng.integers(4))]
+            elif kind == "huge_array":
+                self.huge(wire, typ)
+            else:
+                self.corrupt(wire, rng, nan=kind == "nan_inf")
+            return msgpack.packb(wire, use_bin_type=True)
+        if kind == "wrong_sender":
+            if typ is LinkStats:
+                m = LinkStats("mallory", str(rng.choice(self.ids)), cur, 10**9, 10**6, 10**5, 0)
+                return encode(m)
+            return self.encoded(typ, vid, cur + 1, rng, sender=self.other(vid, rng))
+        if kind == "wrong_tick":
+            tick = cur + AHEAD + int(rng.integers(100))
+            if typ is LinkStats:
+                src = str(rng.choice(self.connected))
+                return encode(LinkStats(src, str(rng.choice([v for v in self.ids if v != src])), tick, 10**9, 10**6,
+                                        10**5, 0))
+            return self.encoded(typ, vid, tick, rng)
+        if kind == "old_tick":
+            if cur < BACK:
+                return None
+            if typ is SignedMapT:
+                old = self.captured.get(vid, {})
+                seqs = [s for s in old if s <= cur - BACK]
+                return old[max(seqs)] if seqs else None
+            if typ is LinkStats:
+                src = str(rng.choice(self.connected))
+                return encode(LinkStats(src, str(rng.choice([v for v in self.ids if v != src])), cur - BACK, 10**9,
+                                        10**6, 10**5, 0))
+            return self.encoded(typ, vid, cur - BACK, rng)
+        if kind == "forged":
+            return self.forged(vid, cur, rng)
+        raise AssertionError(kind)
+
+    def forged(self, src: str, cur: int, rng) -> bytes:
+        """The newest genuine map of ``src`` (or a made-up one), moved 5 m, seq and t of the next tick, signed by
+        the impostor's key: only the signature tells it from a genuine map."""
+        got = self.captured.get(src, {})
+        if got:
+            try:
+                m = decode_as(signing.body_of(got[max(got)]), SensingMap)
+                objs = tuple(dataclasses.replace(o, x=o.x + 5.0) for o in m.objects)
+                m = dataclasses.replace(m, seq=cur + 1, t=(cur + 1) * self.dt, objects=objs)
+            except MessageError:
+                m = self.smap(src, cur + 1, rng)
+        else:
+            m = self.smap(src, cur + 1, rng)
+        return self.seal(m)
+
+    def seal(self, m: SensingMap) -> bytes:
+        """``m`` in an envelope signed by the impostor's key (which is nobody's in the key directory)."""
+        return signing.MapSigner(self.key, self.run_id, m.sender).seal(m)
+
+    def wire(self, typ, vid, cur, rng) -> dict:
+        if typ is SignedMapT:
+            return dict(msgpack.unpackb(self.encoded(typ, vid, cur + 1, rng), raw=False))
+        return dict(msgpack.unpackb(encode(self.valid(typ, vid, cur, rng)), raw=False))
+
+    @staticmethod
+    def huge(wire: dict, typ) -> None:
+        if typ is GroundTruth:
+            wire["vehicles"] = [wire["vehicles"][0]] * HUGE
+        elif typ is SensorFrame:
+            wire["map"]["objects"] = [wire["map"]["objects"][0]] * HUGE
+        else:
+            wire["pad"] = list(range(HUGE))
+
+    @staticmethod
+    def corrupt(wire: dict, rng, nan: bool) -> None:
+        """One field of the wrong type (``nan``: a float field made NaN or inf; the first float found)."""
+        names = [k for k in wire if k not in ("v", "kind")]
+        if nan:
+            bad = [math.nan, math.inf, -math.inf][int(rng.integers(3))]
+            for k in names:
+                if type(wire[k]) is float:
+                    wire[k] = bad
+                    return
+            wire[names[0]] = bad  # no float field: a float where an int or a str is due
+            return
+        k = names[int(rng.integers(len(names)))]
+        v = wire[k]
+        wire[k] = 12345 if isinstance(v, str) else "x" if isinstance(v, (int, float, list, tuple, bytes)) else [[]]
+        if isinstance(v, bool):
+            wire[k] = 1
+
+    def batch(self, cur: int) -> list[tuple[str, str, str, bytes]]:
+        """Every message of tick ``cur``: (key expression, key kind, corpus kind, payload)."""
+        rng = np.random.default_rng([self.seed, HOSTILE_STREAM, cur])
+        out = []
+        for i, (key, kk, typ, vid) in enumerate(self.targets):
+            kinds = self.kinds(typ)
+            kind = kinds[(cur + i) % len(kinds)]
+            data = self.message(kind, typ, vid, cur, rng)
+            if data is not None:
+                out.append((key, kk, kind, data))
+        if cur % TOO_LARGE_EVERY == 0:
+            key, kk, _, _ = self.targets[(cur // TOO_LARGE_EVERY) % len(self.targets)]
+            out.append((key, kk, "too_large", msgpack.packb(bytes(MAX_PAYLOAD + 4096), use_bin_type=True)))
+        return out
+
+    def impostor_batch(self, cur: int) -> list[tuple[str, str, str, bytes]]:
+        rng = np.random.default_rng([self.seed, HOSTILE_STREAM, cur])
+        out = []
+        for src in self.connected:
+            if src == self.ego:
+                continue
+            data = self.forged(src, cur, rng)
+            out += [(self.keys.v2v_rx(self.ego, src), "rx", "forged", data), (self.keys.v2v_tx(src), "tx", "forged", data)]
+        return out
+
+
+class SignedMapT:
+    """Marker: the signed SensingMap envelope of the tx and rx keys."""
+
+
+# ---------------------------------------------------------------------------------------------- the process
+def build_parser() -> argparse.ArgumentParser:
+    p = ServiceParser(prog="python -m cpod_common.hostile", description=__doc__.split("\n\n")[0])
+    add_transport_args(p)
+    p.add_argument("--attach", type=Path, default=None, metavar="DIR",
+                   help="a local `cpod run`'s folder: its endpoints.json gives the run id, scenario, seed, endpoints")
+    p.add_argument("--impostor", action="store_true", help="only forged maps, signed by an impostor's key")
+    p.add_argument("--start-tick", type=int, default=5, help="publish from this world tick on")
+    p.add_argument("--out", type=Path, default=None, help="where to write what was sent [default hostile.json]")
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.attach is not None:
+        try:
+            info = json.loads((args.attach / "endpoints.json").read_text())
+        except (OSError, ValueError) as e:
+            print(f"{parser.prog}: error: --attach: cannot read {args.attach / 'endpoints.json'}: {e}", file=sys.stderr)
+            return 2
+        args.run_id = args.run_id or info["run_id"]
+        args.scenario = args.scenario or info["scenario"]
+        args.seed = args.seed if args.seed is not None else str(info["seed"])
+        args.connect = args.connect or list(info["endpoints"].values())
+        local = args.attach / "zenoh-local.json5"
+        args.config = args.config or (str(local) if local.is_file() else None)
+    try:
+        resolve(args)
+        scenario = scenarios.load(args.scenario)
+    except (UsageError, scenarios.ScenarioError) as e:
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        return 2
+    rng = np.random.default_rng([args.seed, HOSTILE_STREAM])
+    impostor_key = signing._ed25519().Ed25519PrivateKey.from_private_bytes(rng.bytes(32))
+    corpus = Corpus(scenario, args.run_id, args.seed, impostor_key)
+    out = args.out or Path("hostile.json")
+
+    import zenoh
+
+    session = open_session(args)
+    inbox = Inbox()
+    stopping = install_stop_signals(inbox)
+    keys = Keys(args.run_id)
+    pubs: dict[str, object] = {}
+
+    def pub(key: str):
+        if key not in pubs:
+            pubs[key] = session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE,
+                                                  congestion_control=zenoh.CongestionControl.BLOCK)  # none dropped
+        return pubs[key]
+
+    subs = [session.declare_subscriber(keys.tick(), inbox.handler("tick")),
+            session.declare_subscriber(keys.v2v_tx_all(), inbox.handler("tx"))]
+    sent: Counter = Counter()
+    forged: list[str] = []
+    world_tick, first, last = -1, None, None
+    done = threading.Event()
+    try:
+        while not stopping.is_set() and not done.is_set():
+            ev = inbox.get(1.0)
+            if ev is None or ev[0] == "stop":
+                continue
+            kind, sample = ev
+            try:
+                if kind == "tx":
+                    data = payload(sample)
+                    src = keys.parse_v2v_tx(sample.key_expr)
+                    env = signing.open_envelope(data)
+                    if src in corpus.captured and env.sender == src:
+                        corpus.captured[src][env.seq] = data
+                        for s in [s for s in corpus.captured[src] if s < env.seq - 4 * BACK]:
+                            del corpus.captured[src][s]
+                    continue
+                tick = decode_as(payload(sample), Tick)
+            except (MessageError, ValueError):
+                continue
+            if world_tick >= 0 and tick.tick != world_tick + 1:
+                continue
+            world_tick = tick.tick
+            if tick.done:
+                done.set()
+                break
+            if world_tick < args.start_tick or inbox.q.qsize() > MAX_BACKLOG:
+                continue  # a tick well behind the run (more are queued): attack the run where it is now
+            first = world_tick if first is None else first
+            last = world_tick
+            batch = corpus.impostor_batch(world_tick) if args.impostor else corpus.batch(world_tick)
+            for key, kk, ck, data in batch:
+                pub(key).put(data)
+                sent[f"{kk}/{ck}"] += 1
+                if ck == "forged":
+                    forged.append(hashlib.sha256(data).hexdigest()[:16])
+    finally:
+        for s in subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        close_session(session)
+        report = {"run_id": args.run_id, "scenario": scenario.name, "seed": args.seed, "impostor": args.impostor,
+                  "ticks": [first, last], "sent": dict(sorted(sent.items())), "total": sum(sent.values()),
+                  "forged": forged}
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(report, indent=1) + "\n")
+        log(SERVICE, f"sent {report['total']} hostile messages over ticks {first}..{last}: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
