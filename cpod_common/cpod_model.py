@@ -238,8 +238,9 @@ class CpodModel(BatchPOMDP):
         self._iov = -1 if ctx.iov is None else int(ctx.iov)
         self._params = np.array([getattr(self.cfg, name) for name in kernels.PARAM_NAMES], dtype=np.float64)
         self._pin = -1 if pinned_cpod is None else int(pinned_cpod)
-        self._kernel_model = (self.m, ctx.ego_route, tables.v_ref, tables.offset, tables.shared_q, self._zone_rows,
-                              ctx.ego_v_allowed, SPEED_FACTOR, self.coop, self._iov, ctx.goal_s, self._params)
+        self._kernel_model = (self.m, int(ctx.ego_route), _c(tables.v_ref), _c(tables.offset), _c(tables.shared_q),
+                              self._zone_rows, _c(ctx.ego_v_allowed), _c(SPEED_FACTOR), _c(self.coop, np.bool_),
+                              self._iov, float(ctx.goal_s), self._params)
 
     # ----------------------------------------------------------------- layout
     def columns(self, states):
@@ -274,8 +275,7 @@ class CpodModel(BatchPOMDP):
 
     def step_mixed(self, states, actions, random_numbers):
         return StepResult(*kernels.step_batch(
-            states, np.asarray(actions, dtype=np.int64), self._pin, np.asarray(random_numbers, dtype=np.float64),
-            *self._kernel_model))
+            _c(states), _c(actions, np.int64), self._pin, _c(random_numbers), *self._kernel_model))
 
     def observation_likelihood(self, next_states, action, obs_key):
         raise NotImplementedError("the ego's beliefs come from the BeliefTracker (paper Eq. 7), "
@@ -290,7 +290,7 @@ class CpodModel(BatchPOMDP):
         """
         table = self.ctx.ego_value
         if table is not None:
-            return kernels.upper_bounds(states, self.ctx.goal_s, self._iov, self._params, self.discount,
+            return kernels.upper_bounds(_c(states), float(self.ctx.goal_s), self._iov, self._params, self.discount,
                                         table.s_grid, table.v_grid, table.value)
         c, g = self.cfg, self.discount
         s_e, v_e = states[:, 0], states[:, 1]
@@ -317,16 +317,15 @@ class CpodModel(BatchPOMDP):
         history (a valid lower bound). CPoD stays DEACTIVE: it never pays for bytes. With cpod unpinned,
         action == acc means DEACTIVE; pinned, the pin applies.
         """
-        return kernels.default_votes(states, np.asarray(groups, dtype=np.int64), np.asarray(weights, dtype=np.float64),
-                                     self.m, self.ctx.ego_route, self.tables.offset, self.tables.shared_q,
-                                     self._zone_rows, self.ctx.ego_v_allowed, self._params)
+        m, route, _, offset, shared, zones, allowed = self._kernel_model[:7]
+        return kernels.default_votes(_c(states), _c(groups, np.int64), _c(weights), m, route, offset, shared, zones,
+                                     allowed, self._params)
 
     def rollout(self, states, groups, weights, random_numbers):
         """:meth:`default_action` rolled out for ``len(random_numbers)`` steps and closed by :meth:`tail_value`,
         in one compiled call (the solver's protocol hook; the same values as its generic rollout)."""
-        return kernels.rollouts(states, np.asarray(groups, dtype=np.int64), np.asarray(weights, dtype=np.float64),
-                                np.asarray(random_numbers, dtype=np.float64), self.discount, self._pin,
-                                *self._kernel_model)
+        return kernels.rollouts(_c(states), _c(groups, np.int64), _c(weights), _c(random_numbers), self.discount,
+                                self._pin, *self._kernel_model)
 
     # ----------------------------------------------------------------- unused by the ego (beliefs come from the tracker)
     def initial_belief(self, rng):
@@ -335,6 +334,12 @@ class CpodModel(BatchPOMDP):
 
     def sample_initial_state(self, rng):
         return self.initial_particles(1, rng)[0]
+
+
+def _c(a, dtype=np.float64) -> np.ndarray:
+    """``a`` as a C-contiguous array of ``dtype``: the one layout the kernels are compiled for (the solver's
+    ``streams[:, sid]`` comes Fortran-ordered; another layout would compile a second version mid-run)."""
+    return np.ascontiguousarray(a, dtype=dtype)
 
 
 def ego_command(acc, v, v_allowed, cfg: CpodConfig, dt: float | None = None):

@@ -126,3 +126,20 @@ def test_the_compiled_rollout_equals_the_solvers_generic_rollout(setting, pinned
     np.testing.assert_array_equal(fused[0], generic[0])
     np.testing.assert_array_equal(fused[1], generic[1])
     assert (fused[0] < -100).any() and (fused[0] > -100).any()  # some rollouts crash, some do not
+
+
+def test_a_decision_runs_the_one_compiled_version_that_warm_up_makes(setting):
+    """Every kernel call goes through the model's C-contiguous conversions, so a search compiles nothing new:
+    a second version compiled mid-run would stall the ego's first decision for seconds."""
+    from cpod_common import cpod_kernels as kernels
+    from cpod_common.pomdp.despot import Despot, DespotConfig
+
+    kernels.warm_up()
+    m = make_model(setting, [("iov", "minor_to_east", 100.0, 6.0, (0.25, 0.25, 0.25, 0.25), False),
+                             ("hidden", "main_east", 110.0, 9.0, (0.25, 0.25, 0.25, 0.25), True)],
+                   ego_s=92.0, ego_v=7.0, value_table=True)
+    states = m.initial_particles(100, np.random.default_rng(4))
+    Despot(m, DespotConfig(num_scenarios=100, search_depth=20, max_policy_sim_len=8, max_trials=10,
+                           seed=2)).search_particles(states)
+    for name in ("step_batch", "default_votes", "rollouts", "upper_bounds"):
+        assert len(getattr(kernels, name).signatures) == 1, (name, getattr(kernels, name).signatures)
