@@ -72,6 +72,16 @@ def _nonneg_int(text: str, where: str) -> int:
     return v
 
 
+def _nonneg_float(text: str, where: str) -> float:
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not 0.0 <= v < float("inf"):
+        raise UsageError(f"{where}: expected a non-negative finite number, got {text!r}")
+    return v
+
+
 def _pos_float(text: str, where: str) -> float:
     try:
         v = float(text)
@@ -130,14 +140,26 @@ def add_clock_args(p: argparse.ArgumentParser) -> None:
                    help="lockstep: how long a tick waits for a message before holding [CPOD_TICK_TIMEOUT_S, default 5]")
 
 
+def flag_or_env(args: argparse.Namespace, attr: str, env: str, default):
+    """``(value, where)``: the flag ``--attr`` if given, else the variable ``env``, else ``default``; ``where``
+    names the source for an error message."""
+    v = getattr(args, attr, None)
+    if v is not None:
+        return v, "--" + attr.replace("_", "-")
+    e = _env(env)
+    return (e, env) if e is not None else (default, "--" + attr.replace("_", "-"))
+
+
+def seconds_arg(args: argparse.Namespace, attr: str, env: str, default: str, positive: bool = True) -> float:
+    """A service's own duration flag [s] through :func:`flag_or_env`, checked (raises UsageError)."""
+    text, where = flag_or_env(args, attr, env, default)
+    return (_pos_float if positive else _nonneg_float)(text, where)
+
+
 def resolve(args: argparse.Namespace) -> argparse.Namespace:
     """Fill unset flags from CPOD_* variables and defaults, and validate them all (raises UsageError)."""
     def pick(attr, env, default):
-        v = getattr(args, attr, None)
-        if v is not None:
-            return v, "--" + attr.replace("_", "-")
-        e = _env(env)
-        return (e, env) if e is not None else (default, "--" + attr.replace("_", "-"))
+        return flag_or_env(args, attr, env, default)
 
     mode, where = pick("mode", "CPOD_MODE", "peer")
     if mode not in ZENOH_MODES:
@@ -170,8 +192,7 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
         if clock not in CLOCKS:
             raise UsageError(f"{where}: invalid clock {clock!r} (choose from {', '.join(CLOCKS)})")
         args.clock = clock
-        tt, where = pick("tick_timeout_s", "CPOD_TICK_TIMEOUT_S", "5")
-        args.tick_timeout_s = _pos_float(tt, where)
+        args.tick_timeout_s = seconds_arg(args, "tick_timeout_s", "CPOD_TICK_TIMEOUT_S", "5")
     return args
 
 

@@ -36,9 +36,9 @@ from cpod_common.recording import (WorldRecording, add_recording_args, blueprint
                                    open_recording, recording_options, set_time)
 from cpod_common.sensing import visibility
 from cpod_common.simulation import iov_of
-from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, add_clock_args, add_transport_args,
-                                   close_session, install_stop_signals, is_put, log, missing_text, monotonic,
-                                   open_session, parse_or_exit, payload)
+from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, UsageError, add_clock_args,
+                                   add_transport_args, close_session, install_stop_signals, is_put, log,
+                                   missing_text, monotonic, open_session, parse_or_exit, payload, seconds_arg)
 from cpod_common.world import World
 
 SERVICE = "world"
@@ -398,7 +398,7 @@ def build_parser():
     add_transport_args(p)
     add_clock_args(p)
     p.add_argument("--out", type=Path, default=None, help="run folder for results.json [CPOD_OUT, default runs/<run_id>]")
-    p.add_argument("--startup-timeout-s", type=float, default=None,
+    p.add_argument("--startup-timeout-s", default=None,
                    help="how long to wait for every service before tick 0 [CPOD_STARTUP_TIMEOUT_S, default 30]")
     p.add_argument("--start-delay-s", default=None,
                    help="once every service is up, wait this long before tick 0: time for a viewer or an attached "
@@ -408,25 +408,15 @@ def build_parser():
     return p
 
 
-def start_delay(args) -> float:
-    """``--start-delay-s`` or ``CPOD_START_DELAY_S``: a finite number >= 0, or exit 2 naming it."""
-    where, text = ("--start-delay-s", args.start_delay_s) if args.start_delay_s is not None else \
-        ("CPOD_START_DELAY_S", os.environ.get("CPOD_START_DELAY_S") or "0")
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not 0.0 <= value < float("inf"):
-        print(f"cpod-world: error: {where}: expected a non-negative number of seconds, got {text!r}", file=sys.stderr)
-        sys.exit(2)
-    return value
-
-
 def main(argv=None) -> int:
     # config
     args = parse_or_exit(build_parser(), argv)
-    startup = args.startup_timeout_s or float(os.environ.get("CPOD_STARTUP_TIMEOUT_S") or 30.0)
-    delay = start_delay(args)
+    try:
+        startup = seconds_arg(args, "startup_timeout_s", "CPOD_STARTUP_TIMEOUT_S", "30")
+        delay = seconds_arg(args, "start_delay_s", "CPOD_START_DELAY_S", "0", positive=False)
+    except UsageError as e:
+        print(f"cpod-world: error: {e}", file=sys.stderr)
+        return 2
     out = args.out or (Path(os.environ["CPOD_OUT"]) if os.environ.get("CPOD_OUT") else Path("runs") / args.run_id)
     try:
         scenario = scenarios.load(args.scenario)

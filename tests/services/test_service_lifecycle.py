@@ -64,3 +64,15 @@ def test_world_names_the_services_missing_after_the_startup_timeout(tmp_path):
     assert r.returncode == 3
     for missing in ("ego/ego", "iov/iov", "iov/hidden", "v2v_bridge/v2v_bridge"):
         assert missing in r.stderr
+
+
+@pytest.mark.parametrize("args, env_extra, named", [
+    ([], {"CPOD_STARTUP_TIMEOUT_S": "soon"}, "CPOD_STARTUP_TIMEOUT_S"),
+    (["--startup-timeout-s", "0"], {}, "--startup-timeout-s"),
+    ([], {"CPOD_START_DELAY_S": "-1"}, "CPOD_START_DELAY_S"),
+    (["--start-delay-s", "inf"], {}, "--start-delay-s"),
+])
+def test_the_worlds_own_durations_fail_with_one_line_naming_them(args, env_extra, named):
+    r = _run("-m", "services.world", *args, **env_extra)
+    assert r.returncode == 2
+    assert named in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
