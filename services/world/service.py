@@ -65,6 +65,8 @@ class WorldNode:
         self.inbox = Inbox()
         self.stopping = install_stop_signals(self.inbox)
         self.alive: set[tuple[str, str]] = set()
+        # the liveliness tokens (service, id) the run needs: every vehicle and the bridge
+        self.need = {("ego" if vid == self.ego else "iov", vid) for vid in self.world.ids} | {("v2v_bridge", BRIDGE_ID)}
         self.controls: dict[int, dict[str, Control]] = {}
         self.decisions: dict[int, Decision] = {}
         self.in_force: Decision | None = None  # the ego's latest decision, as the recorder wants it
@@ -115,8 +117,13 @@ class WorldNode:
             elif kind == "stats":
                 self.on_stats(decode_as(payload(value), LinkStats))
             elif kind == "alive":
-                service, vid = self.keys.parse_alive(value.key_expr)
-                (self.alive.add if is_put(value) else self.alive.discard)((service, vid))
+                token = self.keys.parse_alive(value.key_expr)
+                if is_put(value):
+                    self.alive.add(token)
+                else:
+                    self.alive.discard(token)
+                    if self.started and self.done_tick is None and token in self.need:  # mid-run
+                        self.mark_lost(*token)
         except MessageError as e:
             self.rejected.error(kind, e)
         except ValueError as e:  # a key that does not parse
@@ -188,14 +195,9 @@ class WorldNode:
         return self.inbox.pump_until(ready, deadline, self.handle, self.stopping)
 
     # ------------------------------------------------------------------ the run
-    def required(self) -> set[tuple[str, str]]:
-        need = {("ego" if vid == self.ego else "iov", vid) for vid in self.world.ids}
-        return need | {("v2v_bridge", BRIDGE_ID)}
-
     def wait_for_peers(self, timeout_s: float) -> set[tuple[str, str]]:
-        need = self.required()
-        self.wait_for(lambda: need <= self.alive, monotonic() + timeout_s)
-        return need - self.alive
+        self.wait_for(lambda: self.need <= self.alive, monotonic() + timeout_s)
+        return self.need - self.alive
 
     def publish_tick(self, frames):
         w = self.world
@@ -227,34 +229,34 @@ class WorldNode:
         t0 = monotonic()
         self.wall_start = time.perf_counter()
         self.started = True
+        for token in sorted(self.need - self.alive):  # gone between the start-up wait and now
+            self.mark_lost(*token)
         try:
             return self._loop(quiet, lockstep, per_second, t0)
         finally:
             self.wall_s = time.perf_counter() - self.wall_start
 
-    def note_losses(self, k: int) -> None:
-        """Every service of the run whose liveliness token went away is lost from tick ``k`` on (for good)."""
-        if not self.started:
+    def mark_lost(self, service: str, vid: str) -> None:
+        """A service of the run whose liveliness token went away after the start: lost for good from the tick
+        being collected."""
+        if vid in self.lost:
             return
-        for service, vid in sorted(self.required() - self.alive):
-            if vid in self.lost:
-                continue
-            self.lost[vid], self.lost_at[vid] = k, monotonic()
-            kind = "bridge_lost" if service == "v2v_bridge" else "vehicle_lost"
-            self.events.append({"tick": k, "kind": kind, ("service" if service == "v2v_bridge" else "vehicle"): vid})
-            what = ("the ego: the run ends at the tick timeout" if vid == self.ego else
-                    "the V2V bridge: no more V2V" if service == "v2v_bridge" else
-                    f"brakes to a stop at {FAILSAFE_DECEL:g} m/s², an obstacle")
-            log(SERVICE, f"tick {k}: lost {service}/{vid} (liveliness): {what}")
-            if self.rec is not None:
-                set_time(self.rec, k, k * self.world.dt)
-                log_event(self.rec, SERVICE, f"tick {k}: {kind.replace('_', ' ')}: {vid} ({what})", "ERROR",
-                          (255, 120, 0))
+        k = self.world.tick
+        self.lost[vid], self.lost_at[vid] = k, monotonic()
+        kind = "bridge_lost" if service == "v2v_bridge" else "vehicle_lost"
+        self.events.append({"tick": k, "kind": kind, ("service" if service == "v2v_bridge" else "vehicle"): vid})
+        what = ("the ego: the run ends at the tick timeout" if vid == self.ego else
+                "the V2V bridge: no more V2V" if service == "v2v_bridge" else
+                f"brakes to a stop at {FAILSAFE_DECEL:g} m/s², an obstacle")
+        log(SERVICE, f"tick {k}: lost {service}/{vid} (liveliness): {what}")
+        if self.rec is not None:
+            set_time(self.rec, k, k * self.world.dt)
+            log_event(self.rec, SERVICE, f"tick {k}: {kind.replace('_', ' ')}: {vid} ({what})", "ERROR",
+                      (255, 120, 0))
 
     def controls_in(self, k: int, got: dict) -> bool:
         """Tick k may step: every vehicle's Control is here, but for lost obstacle vehicles (the ego is always
         waited for, up to the timeout)."""
-        self.note_losses(k)
         return all(vid in got for vid in self.world.ids if vid == self.ego or vid not in self.lost)
 
     def _loop(self, quiet: bool, lockstep: bool, per_second: int, t0: float) -> bool:
@@ -274,7 +276,6 @@ class WorldNode:
             self.wait_for(lambda: self.controls_in(k, got), deadline)
             if self.stopping.is_set():
                 return False
-            self.note_losses(k)
             controls = dict(self.controls.pop(k, {}))
             if self.ego in self.lost and self.ego not in controls and (
                     lockstep or monotonic() - self.lost_at[self.ego] >= self.args.tick_timeout_s):
