@@ -30,6 +30,7 @@ import hashlib
 import math
 import os
 import stat
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -233,6 +234,31 @@ def keyring_for(args, scenario, me: str | None) -> KeyRing:
     if d is None:
         return KeyRing.insecure_keys(args.run_id, connected, signer)
     return KeyRing.from_dir(d, connected, signer)
+
+
+def add_key_dir_arg(parser, signs: bool) -> None:
+    """``--key-dir`` for a service; ``signs``: it is a vehicle, so its own private key is in there too."""
+    mine = ", <me>.key" if signs else ""
+    parser.add_argument("--key-dir", type=Path, default=None,
+                        help=f"the map keys: <vehicle>.pub of every connected vehicle{mine} [{KEY_DIR_ENV}; without "
+                             "either, INSECURE keys derived from the run id] (docs/security.md)")
+
+
+def service_keyring(prog: str, args, scenario, me: str | None) -> KeyRing:
+    """A service's keys (:func:`keyring_for`), or exit 2 with one line naming the flag and the file at fault;
+    the INSECURE fallback is said in the service's log."""
+    from .transport import log
+
+    try:
+        ring = keyring_for(args, scenario, me)
+    except KeyDirError as e:
+        where = "--key-dir" if getattr(args, "key_dir", None) else KEY_DIR_ENV
+        print(f"{prog}: error: {where}: {e}", file=sys.stderr)
+        sys.exit(2)
+    if ring.insecure:
+        log(prog, f"{me + ': ' if me else ''}INSECURE: no --key-dir or {KEY_DIR_ENV}: V2V map keys derived from "
+                  f"the run id (anyone who knows it can forge maps); see docs/security.md")
+    return ring
 
 
 # ------------------------------------------------------------------------------------------ sign, verify

@@ -11,11 +11,12 @@ import json
 import os
 import sys
 
+from cpod_common import signing
 from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_args, close_recording, open_recording,
                                    recording_options)
 from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
 from cpod_common.transport import log, open_session, parse_or_exit
-from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_keys, load_trial, out_dir
+from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial, out_dir
 
 SERVICE = "ego"
 EGO_REPORT = "ego.json"
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
     if rec is not None:
         agent = RecordedAgent(agent, EgoRecording(rec, scenario))
-    keyring = load_keys("cpod-ego", args, scenario, scenario.ego.id)
+    keyring = signing.service_keyring("cpod-ego", args, scenario, scenario.ego.id)
     # session, wiring
     session = open_session(args, "cpod-ego")
     node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)

@@ -299,12 +299,7 @@ class VehicleNode:
             (out / f"latency-{self.vid}.json").write_text(json.dumps(self.latency))
 
     def close(self) -> None:
-        for sub in list(self.rx_subs.values()) + self.subs:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
-        close_session(self.session)
+        close_session(self.session, list(self.rx_subs.values()) + self.subs)
 
 
 def build_parser(prog: str = "cpod-iov", ego: bool = False) -> argparse.ArgumentParser:
@@ -316,24 +311,8 @@ def build_parser(prog: str = "cpod-iov", ego: bool = False) -> argparse.Argument
         p.add_argument("--vehicle", required=True, help="the vehicle id in the scenario (an obstacle vehicle)")
     p.add_argument("--out", type=Path, default=None, help="run folder for this process's reports [CPOD_OUT]")
     p.add_argument("--latency-probe", action="store_true", help="benchmark: also put maps on a raw key and log times")
-    p.add_argument("--key-dir", type=Path, default=None,
-                   help="the map keys: <vehicle>.pub of every connected vehicle, <me>.key [CPOD_KEY_DIR; without "
-                        "either, INSECURE keys derived from the run id] (docs/security.md)")
+    signing.add_key_dir_arg(p, signs=True)
     return p
-
-
-def load_keys(prog: str, args, scenario, vid: str) -> signing.KeyRing:
-    """The vehicle's keys (docs/security.md), or exit 2 naming the file at fault."""
-    try:
-        ring = signing.keyring_for(args, scenario, vid)
-    except signing.KeyDirError as e:
-        where = "--key-dir" if getattr(args, "key_dir", None) else signing.KEY_DIR_ENV
-        print(f"{prog}: error: {where}: {e}", file=sys.stderr)
-        sys.exit(2)
-    if ring.insecure:
-        log(prog, f"{vid}: INSECURE: no --key-dir or {signing.KEY_DIR_ENV}: V2V map keys derived from the run id "
-                  f"(anyone who knows it can forge maps); see docs/security.md")
-    return ring
 
 
 def write_report(out: Path | None, name: str, report: dict) -> None:
@@ -380,7 +359,7 @@ def main(argv=None) -> int:
     except AgentUnavailable as e:
         print(f"cpod-iov: error: {e}", file=sys.stderr)
         return 2
-    keyring = load_keys("cpod-iov", args, scenario, args.vehicle)
+    keyring = signing.service_keyring("cpod-iov", args, scenario, args.vehicle)
     # session, wiring
     session = open_session(args, "cpod-iov")
     node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)

@@ -273,12 +273,7 @@ class Bridge:
         return 0
 
     def close(self) -> None:
-        for sub in list(self.tx_subs.values()) + self.subs:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
-        close_session(self.session)
+        close_session(self.session, list(self.tx_subs.values()) + self.subs)
 
 
 def build_parser():
@@ -287,9 +282,7 @@ def build_parser():
     add_transport_args(p)
     add_clock_args(p)
     p.add_argument("--out", type=Path, default=None, help="run folder for the recording and v2v_bridge.json [CPOD_OUT]")
-    p.add_argument("--key-dir", type=Path, default=None,
-                   help="the map keys: <vehicle>.pub of every connected vehicle [CPOD_KEY_DIR; without either, "
-                        "INSECURE keys derived from the run id] (docs/security.md)")
+    signing.add_key_dir_arg(p, signs=False)
     add_recording_args(p)
     return p
 
@@ -303,14 +296,7 @@ def main(argv=None) -> int:
         print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
         return 2
     out = args.out or (Path(os.environ["CPOD_OUT"]) if os.environ.get("CPOD_OUT") else None)
-    try:
-        keyring = signing.keyring_for(args, scenario, None)
-    except signing.KeyDirError as e:
-        print(f"cpod-v2v-bridge: error: {'--key-dir' if args.key_dir else signing.KEY_DIR_ENV}: {e}", file=sys.stderr)
-        return 2
-    if keyring.insecure:
-        log(SERVICE, f"INSECURE: no --key-dir or {signing.KEY_DIR_ENV}: V2V map keys derived from the run id "
-                     f"(anyone who knows it can forge maps); see docs/security.md")
+    keyring = signing.service_keyring("cpod-v2v-bridge", args, scenario, None)
     record, connect = recording_options(args)
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
     # session, wiring
