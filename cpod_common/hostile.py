@@ -359,12 +359,7 @@ def main(argv=None) -> int:
                 if ck == "forged":
                     forged.append(hashlib.sha256(data).hexdigest()[:16])
     finally:
-        for s in subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
-        close_session(session)
+        close_session(session, subs)
         report = {"run_id": args.run_id, "scenario": scenario.name, "seed": args.seed, "impostor": args.impostor,
                   "ticks": [first, last], "sent": dict(sorted(sent.items())), "total": sum(sent.values()),
                   "forged": forged}

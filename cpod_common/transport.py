@@ -280,8 +280,14 @@ def open_session(args: argparse.Namespace, prog: str = "cpod"):
         sys.exit(EXIT_STARTUP)
 
 
-def close_session(session) -> None:
-    """``close`` can time out while a peer is frozen; a service is ending anyway."""
+def close_session(session, declared=()) -> None:
+    """Undeclare ``declared`` (subscribers, tokens), then close the session; either can fail or time out
+    while a peer is frozen, and a service is ending anyway."""
+    for d in declared:
+        try:
+            d.undeclare()
+        except Exception:
+            pass
     try:
         session.close()
     except Exception:

@@ -385,12 +385,7 @@ class WorldNode:
                    "stale_controls": self.stale_controls, "rejected": self.rejected_entry(ego, wait=not partial)})
 
     def close(self) -> None:
-        for sub in self.subs:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
-        close_session(self.session)
+        close_session(self.session, self.subs)
         close_recording(self.rec)
 
 
