@@ -150,6 +150,12 @@ def flag_or_env(args: argparse.Namespace, attr: str, env: str, default):
     return (e, env) if e is not None else (default, "--" + attr.replace("_", "-"))
 
 
+def out_dir(args: argparse.Namespace, default: Path | None = None) -> Path | None:
+    """The run folder: ``--out``, else ``CPOD_OUT``, else ``default``."""
+    v, _ = flag_or_env(args, "out", "CPOD_OUT", default)
+    return None if v is None else Path(v)
+
+
 def seconds_arg(args: argparse.Namespace, attr: str, env: str, default: str, positive: bool = True) -> float:
     """A service's own duration flag [s] through :func:`flag_or_env`, checked (raises UsageError)."""
     text, where = flag_or_env(args, attr, env, default)

@@ -15,8 +15,8 @@ from cpod_common import signing
 from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_args, close_recording, open_recording,
                                    recording_options)
 from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
-from cpod_common.transport import log, open_session, parse_or_exit
-from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial, out_dir
+from cpod_common.transport import log, open_session, out_dir, parse_or_exit
+from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial
 
 SERVICE = "ego"
 EGO_REPORT = "ego.json"

@@ -33,7 +33,7 @@ from cpod_common.rejections import Rejections
 from cpod_common.service_agents import AgentUnavailable, make_agent
 from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
                                    close_session, install_stop_signals, is_put, log, monotonic, open_session,
-                                   parse_or_exit, payload)
+                                   out_dir, parse_or_exit, payload)
 
 SERVICE = "iov"
 KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "map": "rx", "raw": "raw", "alive": "alive"}
@@ -333,15 +333,6 @@ def load_trial(prog: str, args):
         print(f"{prog}: error: --scenario: {e}", file=sys.stderr)
         sys.exit(2)
     return scenario, scenario.draw(args.seed)
-
-
-def out_dir(args) -> Path | None:
-    import os
-
-    if args.out is not None:
-        return args.out
-    env = os.environ.get("CPOD_OUT")
-    return Path(env) if env else None
 
 
 def main(argv=None) -> int:

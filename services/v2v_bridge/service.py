@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -38,7 +37,7 @@ from cpod_common.recording import (add_recording_args, close_recording, log_even
                                    recording_options, set_time)
 from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
                                    close_session, install_stop_signals, is_put, log, monotonic, open_session,
-                                   parse_or_exit, payload)
+                                   out_dir, parse_or_exit, payload)
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
@@ -295,7 +294,7 @@ def main(argv=None) -> int:
     except scenarios.ScenarioError as e:
         print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
         return 2
-    out = args.out or (Path(os.environ["CPOD_OUT"]) if os.environ.get("CPOD_OUT") else None)
+    out = out_dir(args)
     keyring = signing.service_keyring("cpod-v2v-bridge", args, scenario, None)
     record, connect = recording_options(args)
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)

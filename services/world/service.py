@@ -38,7 +38,7 @@ from cpod_common.sensing import visibility
 from cpod_common.simulation import iov_of
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, UsageError, add_clock_args,
                                    add_transport_args, close_session, install_stop_signals, is_put, log,
-                                   missing_text, monotonic, open_session, parse_or_exit, payload, seconds_arg)
+                                   missing_text, monotonic, open_session, out_dir, parse_or_exit, payload, seconds_arg)
 from cpod_common.world import World
 
 SERVICE = "world"
@@ -413,7 +413,7 @@ def main(argv=None) -> int:
     except UsageError as e:
         print(f"cpod-world: error: {e}", file=sys.stderr)
         return 2
-    out = args.out or (Path(os.environ["CPOD_OUT"]) if os.environ.get("CPOD_OUT") else Path("runs") / args.run_id)
+    out = out_dir(args, Path("runs") / args.run_id)
     try:
         scenario = scenarios.load(args.scenario)
     except scenarios.ScenarioError as e:
