@@ -368,28 +368,39 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
 
 
 
+@inlined
+def _bilinear_at(xs, ys, table, x, y):
+    """Bilinear interpolation of ``table`` on the regular grid ``xs × ys`` at ``(x, y)``, clamped at the edges."""
+    fx = min(max((x - xs[0]) / (xs[1] - xs[0]), 0.0), len(xs) - 1.000001)
+    fy = min(max((y - ys[0]) / (ys[1] - ys[0]), 0.0), len(ys) - 1.000001)
+    a, b = np.int64(fx), np.int64(fy)
+    u, w = fx - a, fy - b
+    return ((1 - u) * (1 - w) * table[a, b] + u * (1 - w) * table[a + 1, b]
+            + (1 - u) * w * table[a, b + 1] + u * w * table[a + 1, b + 1])
+
+
+@compiled
+def bilinear(xs, ys, table, x, y):
+    """:func:`_bilinear_at` at every point of the 1-D arrays ``x`` and ``y``."""
+    out = np.empty(len(x))
+    for i in range(len(x)):
+        out[i] = _bilinear_at(xs, ys, table, x[i], y[i])
+    return out
+
+
 @compiled
 def upper_bounds(states, goal_s, iov, P, gamma, s_grid, v_grid, table):
-    """The upper bound of every particle: the ego-alone value table at its ``(s, v)`` (bilinear, clamped at
-    the edges), plus CPoD's best net reward at every step to the goal (R_intention only while its IOV is not
-    NORMAL)."""
+    """The upper bound of every particle: the ego-alone value table at its ``(s, v)``, plus CPoD's best net
+    reward at every step to the goal (R_intention only while its IOV is not NORMAL)."""
     n = states.shape[0]
     out = np.empty(n)
     best = max(0.0, P[P_R_COMM] + P[P_R_TTC])
     best_not_normal = max(0.0, P[P_R_COMM] + P[P_R_TTC] + P[P_R_INTENTION])
-    ds, dv = s_grid[1] - s_grid[0], v_grid[1] - v_grid[0]
-    s_hi, v_hi = len(s_grid) - 1.000001, len(v_grid) - 1.000001
     for i in range(n):
-        s, v = states[i, 0], states[i, 1]
+        s = states[i, 0]
         steps = math.ceil(max(goal_s - s, 0.0) / (P[P_V_MAX] * P[P_DT]))
         cpod = best_not_normal if iov >= 0 and np.int64(states[i, 2 + 4 * iov + 2]) != NORMAL else best
-        fx = min(max((s - s_grid[0]) / ds, 0.0), s_hi)
-        fy = min(max((v - v_grid[0]) / dv, 0.0), v_hi)
-        a, b = np.int64(fx), np.int64(fy)
-        u, w = fx - a, fy - b
-        alone = ((1 - u) * (1 - w) * table[a, b] + u * (1 - w) * table[a + 1, b]
-                 + (1 - u) * w * table[a, b + 1] + u * w * table[a + 1, b + 1])
-        out[i] = alone + cpod * (1.0 - gamma**steps) / (1.0 - gamma)
+        out[i] = _bilinear_at(s_grid, v_grid, table, s, states[i, 1]) + cpod * (1.0 - gamma**steps) / (1.0 - gamma)
     return out
 
 def warm_up() -> None:
@@ -406,6 +417,7 @@ def warm_up() -> None:
     default_votes(states, one, np.ones(1), 1, 0, table, table, zones, model[6], P)
     rollouts(states, one, np.ones(1), np.full((2, 1), 0.5), 0.95, -1, *model)
     upper_bounds(states, 100.0, 0, P, 0.95, np.arange(3.0), np.arange(3.0), np.zeros((3, 3)))
+    bilinear(np.arange(3.0), np.arange(3.0), np.zeros((3, 3)), np.ones(2), np.ones(2))
 
 
 if __name__ == "__main__":  # `python -m cpod_common.cpod_kernels`: compile now (the Makefile and the image do)

@@ -188,18 +188,11 @@ class EgoValueTable:
             value = best
         return cls(s_grid, v_grid, value)
 
-    def __call__(self, s, v):
-        return _bilinear(self.s_grid, self.v_grid, self.value, s, v)
-
 
 def _bilinear(xs, ys, table, x, y):
-    """Bilinear interpolation of ``table`` on the regular grid ``xs × ys`` (clamped at the edges)."""
-    fx = np.clip((x - xs[0]) / (xs[1] - xs[0]), 0.0, len(xs) - 1.000001)
-    fy = np.clip((y - ys[0]) / (ys[1] - ys[0]), 0.0, len(ys) - 1.000001)
-    i, j = fx.astype(np.int64), fy.astype(np.int64)
-    u, w = fx - i, fy - j
-    return ((1 - u) * (1 - w) * table[i, j] + u * (1 - w) * table[i + 1, j]
-            + (1 - u) * w * table[i, j + 1] + u * w * table[i + 1, j + 1])
+    """Bilinear interpolation of ``table`` on the grid ``xs × ys`` at the points ``(x, y)`` (arrays of one shape)."""
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+    return kernels.bilinear(_c(xs), _c(ys), _c(table), _c(x.ravel()), _c(y.ravel())).reshape(x.shape)
 
 
 @dataclass(frozen=True)
@@ -243,12 +236,6 @@ class CpodModel(BatchPOMDP):
                               self._iov, float(ctx.goal_s), self._params)
 
     # ----------------------------------------------------------------- layout
-    def columns(self, states):
-        """The ego's ``(s, v)`` and every vehicle's ``s``, ``v``, intention and route as ``(N,)``/``(N, M)`` views."""
-        m = self.m
-        veh = states[:, EGO_COLS:].reshape(len(states), m, VEH_COLS)
-        return states[:, 0], states[:, 1], veh[..., 0], veh[..., 1], veh[..., 2].astype(np.int64), veh[..., 3].astype(np.int64)
-
     def initial_particles(self, k: int, rng: np.random.Generator) -> np.ndarray:
         """K particles: intentions from the beliefs, routes from the road context (paper §IV-C)."""
         states = np.empty((k, self.state_dim))
