@@ -35,6 +35,7 @@ ACCELERATE, DECELERATE, CONSTANT = 0, 1, 2
 NORMAL = int(Intention.NORMAL)
 AGGRESSIVE = int(Intention.AGGRESSIVE)
 GRID_INV = 2.0  # 1 / cpod_model.GRID
+EGO_EXIT_MARGIN_M = 2.5  # the ego waits for a vehicle until it is this far past the zone's exit [m]
 APPROACH_M = 80.0  # a vehicle farther than this from a zone does not count as approaching it [m]
 MAX_OBS_SLOTS = 10  # 6 bits a vehicle: at most 10 speeds fit an int64 key
 TWO53 = 9007199254740992.0  # 2**53
@@ -76,6 +77,29 @@ def _gap_on(i, k, S, R, offset, shared, L):
     if S[k] >= shared[R[i], R[k]] and s_on > S[i]:
         return s_on - S[i] - L
     return INF
+
+
+@inlined
+def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin):
+    """Where joint vehicle ``i`` must stop to give way (inf when its way is clear): before each zone where it
+    must yield, if it has not passed that stop point and some vehicle on the other route is within
+    ``exit_margin`` [m] past the zone's exit or approaching it, and would reach it before ``i`` (accelerating
+    at ``accel``) has cleared it, plus ``yield_margin`` [s]."""
+    stop = INF
+    for z in range(zones.shape[0]):
+        if zones[z, 6] == 0.0 or R[i] != np.int64(zones[z, 0]):
+            continue
+        stop_z = zones[z, 2] - 1.0 - 0.5 * L
+        if not S[i] < stop_z + 0.5:
+            continue
+        t_clear = _time_to_cover(zones[z, 3] - S[i] + 0.5 * L, V[i], accel)
+        q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
+        for k in range(len(S)):
+            if R[k] == q and S[k] < exit_q + exit_margin and enter_q - S[k] < APPROACH_M:
+                if max(enter_q - S[k], 0.0) / max(V[k], 0.5) < t_clear + yield_margin:
+                    stop = min(stop, stop_z)
+                    break
+    return stop
 
 
 @inlined
@@ -126,20 +150,7 @@ def _step_one(row, out, a_cpod, a_acc, u, m, ego_route, v_ref, offset, shared, z
                     best, lead = g, k
         a = min(a, _idm(V[j], best, V[lead], P))
         if I[j] != AGGRESSIVE and _uniform(u, j) < P[P_P_YIELD]:
-            stop = INF
-            for z in range(nz):
-                if zones[z, 6] == 0.0 or R[j] != np.int64(zones[z, 0]):
-                    continue
-                stop_z = zones[z, 2] - 1.0 - 0.5 * L
-                if not S[j] < stop_z + 0.5:
-                    continue
-                t_clear = _time_to_cover(zones[z, 3] - S[j] + 0.5 * L, V[j], P[P_MAX_ACCEL])
-                q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
-                for k in range(k1):
-                    if R[k] == q and S[k] < exit_q + 0.5 * L and enter_q - S[k] < APPROACH_M:
-                        if max(enter_q - S[k], 0.0) / max(V[k], 0.5) < t_clear + P[P_YIELD_MARGIN]:
-                            stop = min(stop, stop_z)
-                            break
+            stop = _give_way_stop(j, S, V, R, zones, L, P[P_MAX_ACCEL], 0.5 * L, P[P_YIELD_MARGIN])
             if stop < INF:
                 a = min(a, _idm(V[j], stop - S[j], 0.0, P))
         a += (2.0 * _uniform(u, m + j) - 1.0) * P[P_NOISE]
@@ -219,20 +230,8 @@ def _vote_one(row, m, ego_route, offset, shared, zones, allowed, P, S, V, R, I):
     closing = v0 - vl0
     ttc = g0 / max(closing, 1e-3) if closing > 1e-3 else INF
     brake_dist = v0 * v0 / (2.0 * abs(P[P_DECEL]))
-    ego_stop = INF  # where the ego must stop to give way at its next conflict zone
-    for z in range(zones.shape[0]):
-        if np.int64(zones[z, 0]) != ego_route or zones[z, 6] == 0.0:
-            continue
-        stop_z = zones[z, 2] - 1.0 - 0.5 * L
-        if not S[0] < stop_z + 0.5:
-            continue
-        t_clear = _time_to_cover(zones[z, 3] - S[0] + 0.5 * L, v0, P[P_ACCEL])
-        q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
-        for j in range(1, k1):
-            if R[j] == q and S[j] < exit_q + 2.5 and enter_q - S[j] < APPROACH_M:
-                if max(enter_q - S[j], 0.0) / max(V[j], 0.5) < t_clear + P[P_YIELD_MARGIN]:
-                    ego_stop = min(ego_stop, stop_z)
-                    break
+    # where the ego must stop to give way at its next conflict zone (it plans to clear it at its own accel)
+    ego_stop = _give_way_stop(0, S, V, R, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M, P[P_YIELD_MARGIN])
     if g0 < desired or ttc < 3.0 or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
         return DECELERATE
     if v0 < _allowed_at(allowed, S[0]) - 0.5 and g0 > 1.5 * desired + 5.0:
