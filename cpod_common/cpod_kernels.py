@@ -47,13 +47,18 @@ inlined = njit(cache=True, error_model="numpy", inline="always")  # small helper
 
 
 @inlined
+def _mix(x):
+    """A splitmix64 finaliser: spreads every bit of ``x`` over the result."""
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+@inlined
 def _uniform(u, col):
     """The ``col``-th further uniform of a particle whose stream number is ``u``: a splitmix64 hash of its 53
     bits and the column (1-based), so every vehicle's draws are independent and fixed by the scenario."""
-    x = np.uint64(u * TWO53) + np.uint64(col) * np.uint64(0x9E3779B97F4A7C15)
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    x = x ^ (x >> np.uint64(31))
+    x = _mix(np.uint64(u * TWO53) + np.uint64(col) * np.uint64(0x9E3779B97F4A7C15))
     return np.float64(x >> np.uint64(11)) / TWO53
 
 
@@ -262,19 +267,33 @@ def _majority(vote, groups, weights, alive, num_groups):
 
 @compiled
 def _split_groups(groups, obs, alive):
-    """Renumber the alive particles' groups by ``(group, observation)``, densely; returns the number of groups."""
-    idx = np.flatnonzero(alive)
-    order = idx[np.argsort(obs[idx], kind="mergesort")]
-    order = order[np.argsort(groups[order], kind="mergesort")]  # lexicographic by (group, observation)
-    g = -1
-    prev_group, prev_obs = np.int64(-1), np.int64(0)
-    for r in range(len(order)):
-        i = order[r]
-        if r == 0 or groups[i] != prev_group or obs[i] != prev_obs:
-            g += 1
-            prev_group, prev_obs = groups[i], obs[i]
-        groups[i] = g
-    return g + 1
+    """Renumber the alive particles' groups by ``(group, observation)``, densely, in order of first appearance;
+    returns the number of groups. (Only the partition matters: a group's majority sums its weights in
+    particle order whatever its number.) An open-addressing table keeps it linear in the particles."""
+    n = len(groups)
+    size = 16
+    while size < 2 * n:
+        size *= 2
+    slot_group = np.full(size, -1, dtype=np.int64)
+    slot_obs = np.empty(size, dtype=np.int64)
+    slot_label = np.empty(size, dtype=np.int64)
+    mask = np.uint64(size - 1)
+    g = 0
+    for i in range(n):
+        if not alive[i]:
+            continue
+        h = np.int64(_mix(np.uint64(groups[i]) * np.uint64(0x9E3779B97F4A7C15) ^ np.uint64(obs[i])) & mask)
+        while True:
+            if slot_group[h] == -1:
+                slot_group[h], slot_obs[h], slot_label[h] = groups[i], obs[i], g
+                groups[i] = g
+                g += 1
+                break
+            if slot_group[h] == groups[i] and slot_obs[h] == obs[i]:
+                groups[i] = slot_label[h]
+                break
+            h = (h + 1) & (size - 1)
+    return g
 
 
 @compiled
@@ -310,13 +329,65 @@ def default_votes(states, groups, weights, m, ego_route, offset, shared, zones, 
 
 
 @compiled
+def _twins(states, u):
+    """Each particle's representative: the lowest-numbered particle whose state row and stream numbers are
+    the same bit for bit (itself when it has none).
+
+    Twins are common in a rollout batch: the ACTIVE and DEACTIVE children of one ``a_acc`` hold the same
+    scenarios in the same states (CPoD changes what is seen, not the world), and the speed governor can make
+    two accelerations one. A twin steps exactly as its representative while both take the same action.
+    """
+    n, d = states.shape
+    horizon = u.shape[0]
+    rep = np.arange(n)
+    if horizon == 0 or n < 2:
+        return rep
+    bits = states.view(np.uint64)
+    ubits = u.view(np.uint64)
+    h = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        x = _mix(ubits[0, i])
+        for c in range(d):
+            x = _mix(x ^ bits[i, c])
+        h[i] = x
+    order = np.argsort(h, kind="mergesort")  # stable: a run of equal hashes comes in increasing index
+    r = 0
+    while r < n:
+        e = r + 1
+        while e < n and h[order[e]] == h[order[r]]:
+            e += 1
+        for a in range(r + 1, e):
+            i = order[a]
+            for b in range(r, a):
+                j = order[b]
+                if rep[j] != j:
+                    continue
+                same = True
+                for c in range(d):
+                    if bits[i, c] != bits[j, c]:
+                        same = False
+                        break
+                for t in range(horizon):
+                    if not same:
+                        break
+                    same = ubits[t, i] == ubits[t, j]
+                if same:
+                    rep[i] = j
+                    break
+        r = e
+    return rep
+
+
+@compiled
 def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset, shared, zones, allowed,
              speed_factor, coop, iov, goal_s, P):
     """The default policy's rollouts of every particle for ``len(u)`` steps (``u``: ``(T, N)`` stream numbers),
     closed by the brake-and-wait tail value; returns ``(discounted values, first actions)`` per particle.
 
     After each step a group splits by observation, so a group always shares one history (the reference's
-    ``DefaultPolicy::RecursiveValue``); particles that reach a terminal state stop there.
+    ``DefaultPolicy::RecursiveValue``); particles that reach a terminal state stop there. A twin (see
+    :func:`_twins`) copies its representative's step for as long as their groups' votes agree, which gives
+    the same numbers as stepping it.
     """
     n = states.shape[0]
     horizon = u.shape[0]
@@ -329,15 +400,23 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     num_groups = 0
     for i in range(n):
         num_groups = max(num_groups, groups[i] + 1)
+    rep = _twins(states, u)
+    follows = rep != np.arange(n)
     vote = np.empty(n, dtype=np.int64)
     first = np.empty(n, dtype=np.int64)
     obs = np.empty(n, dtype=np.int64)
+    reward = np.empty(n)
+    ends = np.empty(n, dtype=np.bool_)
     a_cpod = max(pin, 0)  # the rollout driver never pays for bytes unless the mode pins ACTIVE
     disc = 1.0
     for t in range(max(horizon, 1)):
-        for i in range(n):
+        for i in range(n):  # a representative comes before its twins
             if alive[i]:
-                vote[i] = _vote_one(cur[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1], work[2], work[3])
+                if follows[i]:
+                    vote[i] = vote[rep[i]]
+                else:
+                    vote[i] = _vote_one(cur[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1],
+                                        work[2], work[3])
         _majority(vote, groups, weights, alive, num_groups)
         if t == 0:
             first[:] = vote
@@ -345,14 +424,22 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
             break
         any_alive = False
         for i in range(n):
-            if alive[i]:
-                r, obs[i], term = _step_one(cur[i], nxt[i], a_cpod, vote[i], u[t, i], m, ego_route, v_ref, offset,
-                                            shared, zones, allowed, speed_factor, coop, iov, goal_s, P, work)
-                values[i] += disc * r
-                if term:
-                    alive[i] = False
-                else:
-                    any_alive = True
+            if not alive[i]:
+                continue
+            j = rep[i]
+            if follows[i] and vote[i] == vote[j]:
+                nxt[i] = nxt[j]
+                reward[i], obs[i], ends[i] = reward[j], obs[j], ends[j]
+            else:
+                follows[i] = False  # a different action: from here on it steps on its own
+                reward[i], obs[i], ends[i] = _step_one(cur[i], nxt[i], a_cpod, vote[i], u[t, i], m, ego_route, v_ref,
+                                                       offset, shared, zones, allowed, speed_factor, coop, iov,
+                                                       goal_s, P, work)
+            values[i] += disc * reward[i]
+            if ends[i]:
+                alive[i] = False
+            else:
+                any_alive = True
         disc *= gamma
         if not any_alive:
             return values, first
@@ -361,10 +448,9 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     # cut off: brake to a stop and wait, DEACTIVE (valid: the driver keeps room to stop)
     for i in range(n):
         if alive[i]:
-            steps = math.ceil(cur[i, 1] / (abs(P[P_DECEL]) * P[P_DT]))
+            steps = np.ceil(cur[i, 1] / (abs(P[P_DECEL]) * P[P_DT]))
             values[i] += disc * (P[P_R_ACTION] * (1.0 - gamma**steps) / (1.0 - gamma))
     return values, first
-
 
 
 @inlined
@@ -397,7 +483,7 @@ def upper_bounds(states, goal_s, iov, P, gamma, s_grid, v_grid, table):
     best_not_normal = max(0.0, P[P_R_COMM] + P[P_R_TTC] + P[P_R_INTENTION])
     for i in range(n):
         s = states[i, 0]
-        steps = math.ceil(max(goal_s - s, 0.0) / (P[P_V_MAX] * P[P_DT]))
+        steps = np.ceil(max(goal_s - s, 0.0) / (P[P_V_MAX] * P[P_DT]))
         cpod = best_not_normal if iov >= 0 and np.int64(states[i, 2 + 4 * iov + 2]) != NORMAL else best
         out[i] = _bilinear_at(s_grid, v_grid, table, s, states[i, 1]) + cpod * (1.0 - gamma**steps) / (1.0 - gamma)
     return out

@@ -105,10 +105,13 @@ def test_a_pinned_mode_offers_three_accelerations_and_keeps_its_cpod(setting):
     np.testing.assert_allclose(r_on - r_off, CpodConfig().r_comm)  # NORMAL IOV, no TTC: only the cost
 
 
+@pytest.mark.parametrize("twins", [False, True])
 @pytest.mark.parametrize("pinned", [None, ACTIVE])
-def test_the_compiled_rollout_equals_the_solvers_generic_rollout(setting, pinned):
+def test_the_compiled_rollout_equals_the_solvers_generic_rollout(setting, pinned, twins):
     """The model's one-call rollout (the solver's hook) must give the generic loop's values and first actions,
-    observation splits and terminal stops included."""
+    observation splits and terminal stops included; also where the batch holds the same scenarios twice in
+    other groups (as the ACTIVE and DEACTIVE children of one acceleration do), whose twins the kernel steps
+    once for as long as their groups' votes agree."""
     from cpod_common.pomdp.despot import Despot, DespotConfig
 
     m = make_model(setting, [("iov", "minor_to_east", 100.0, 6.0, (0.25, 0.25, 0.25, 0.25), False),
@@ -120,12 +123,19 @@ def test_the_compiled_rollout_equals_the_solvers_generic_rollout(setting, pinned
     solver.search_particles(states)  # sets up the scenario streams
     sid = np.arange(90)
     counts, starts = [30, 60], np.array([0, 30])
+    if twins:
+        states[:, 0] -= rng.uniform(0.0, 8.0, 90)  # egos at several gaps: their own votes differ
+        states, sid = np.vstack([states, states]), np.concatenate([sid, sid])
+        counts = counts + [1] * 90  # each twin alone: it follows its own vote, not its group's majority
+        starts = np.concatenate([starts, np.arange(90, 180)])
     fused = solver._rollout(states, sid, counts, starts, 2)
     m.rollout = lambda *args: None  # the protocol's default: the solver rolls out step by step
     generic = solver._rollout(states, sid, counts, starts, 2)
     np.testing.assert_array_equal(fused[0], generic[0])
     np.testing.assert_array_equal(fused[1], generic[1])
     assert (fused[0] < -100).any() and (fused[0] > -100).any()  # some rollouts crash, some do not
+    if twins:  # some twins part ways (their groups vote otherwise), some never do
+        assert (fused[0][:90] != fused[0][90:]).any() and (fused[0][:90] == fused[0][90:]).any()
 
 
 def test_a_decision_runs_the_one_compiled_version_that_warm_up_makes(setting):
