@@ -340,52 +340,43 @@ class Despot:
 
     # --------------------------------------------------------------- expansion
     def _expand(self, v: VNode) -> None:
-        """Create all action children of ``v`` and their observation children (Alg. 1, EXPAND)."""
+        """Create all action children of ``v`` and their observation children (Alg. 1, EXPAND).
+
+        Every action steps in one :meth:`~BatchPOMDP.step_mixed` call over ``A`` copies of the node's
+        particles, and one stable sort by ``(action, observation)`` lays every child's particles out
+        contiguously, in ascending action and key order (what a loop over the actions would give).
+        """
         model = self.model
         d = v.depth
+        n = len(v.sid)
+        num_actions = model.num_actions
         rn = self._streams[d].take(v.sid)  # scenario streams at this depth
         wv = self._w[v.sid]
         lam = self.config.pruning_constant
         disc = self._disc[d]
-        states_parts, sid_parts = [], []
-        counts: list[int] = []  # particles per new child, in creation order
-        children: list[VNode] = []
-        qnodes = []
-        depth = d + 1
-        for a in range(model.num_actions):
-            q = QNode(v, a)
-            qnodes.append(q)
-            nxt, rew, obs, term = model.step(v.states, a, rn)
-            q.step_reward = disc * float(np.dot(wv, rew)) - lam
-            sid = v.sid
-            if term.any():  # terminal scenarios leave the tree
-                alive = np.flatnonzero(~term)
-                if len(alive) == 0:
-                    continue
-                nxt, obs, sid = nxt[alive], obs[alive], sid[alive]
-            keys, inv = dense_keys(obs)
-            num_keys = len(keys)
-            if num_keys > 1:  # make each child's particles contiguous
-                order = np.argsort(inv, kind="stable")
-                nxt, sid = nxt[order], sid[order]
-                if num_keys == 2:  # binary sensor: one sum instead of a histogram
-                    ones = int(inv.sum())
-                    counts += (len(inv) - ones, ones)
-                else:
-                    counts.extend(np.bincount(inv, minlength=num_keys).tolist())
-                for k in keys.tolist():
-                    children.append(VNode(None, None, depth, 0.0, q, k))
-            else:
-                counts.append(len(sid))
-                children.append(VNode(None, None, depth, 0.0, q, int(keys[0])))
-            states_parts.append(nxt)
-            sid_parts.append(sid)
+        actions = np.repeat(np.arange(num_actions, dtype=np.int64), n)
+        nxt, rew, obs, term = model.step_mixed(np.tile(v.states, (num_actions, 1)), actions, np.tile(rn, num_actions))
+        qnodes = [QNode(v, a) for a in range(num_actions)]
+        for a, q in enumerate(qnodes):
+            q.step_reward = disc * float(np.dot(wv, rew[a * n:(a + 1) * n])) - lam
         v.children = qnodes
-        self._qnodes += len(qnodes)
-        if children:
-            states = np.concatenate(states_parts) if len(states_parts) > 1 else states_parts[0]
-            sid = np.concatenate(sid_parts) if len(sid_parts) > 1 else sid_parts[0]
-            self._init_children(children, states, sid, counts, depth)
+        self._qnodes += num_actions
+        rows = np.flatnonzero(~term) if term.any() else None  # terminal scenarios leave the tree
+        if rows is None:
+            order = np.lexsort((obs, actions))
+        elif len(rows):
+            order = rows[np.lexsort((obs[rows], actions[rows]))]
+        else:
+            order = rows
+        if len(order):
+            act_o, obs_o = actions[order], obs[order]
+            cut = np.flatnonzero((act_o[1:] != act_o[:-1]) | (obs_o[1:] != obs_o[:-1])) + 1
+            starts = np.concatenate(([0], cut))
+            counts = np.diff(np.append(starts, len(order))).tolist()
+            children = [VNode(None, None, d + 1, 0.0, qnodes[a], k)
+                        for a, k in zip(act_o[starts].tolist(), obs_o[starts].tolist())]
+            sid = np.tile(v.sid, num_actions)[order]
+            self._init_children(children, nxt[order], sid, counts, d + 1)
             self._vnodes += len(children)
             for child in children:
                 child.parent.children[child.obs] = child
