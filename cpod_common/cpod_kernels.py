@@ -265,6 +265,34 @@ def _majority(vote, groups, weights, alive, num_groups):
             vote[i] = best[groups[i]]
 
 
+@inlined
+def _cpod_gain(m, iov, S, V, R, I, offset, shared, P):
+    """What ACTIVE earns one particle now, before R_comm: R_intention if its IOV is not NORMAL, and R_TTC if
+    the ego closes on the IOV under the TTC threshold (on the loaded joint state ``S, V, R, I``)."""
+    if iov < 0 or iov >= m:
+        return 0.0
+    k = iov + 1
+    gain = P[P_R_INTENTION] if I[k] != NORMAL else 0.0
+    closing = V[0] - V[k]
+    if closing > 1e-3 and _gap_on(0, k, S, R, offset, shared, P[P_LEN]) / closing < P[P_TTC]:
+        gain += P[P_R_TTC]
+    return gain
+
+
+@compiled
+def _with_cpod(vote, gain, groups, weights, alive, num_groups, r_comm):
+    """The rollout driver's CPoD choice, per group: ACTIVE where the group's weighted mean gain beats the cost
+    of the bytes (a myopic choice that depends only on the history, as the acceleration's majority does);
+    folded into ``vote`` as ``3 * a_cpod + a_acc``."""
+    net = np.zeros(num_groups)
+    for i in range(len(vote)):
+        if alive[i]:
+            net[groups[i]] += weights[i] * (gain[i] + r_comm)
+    for i in range(len(vote)):
+        if alive[i] and net[groups[i]] > 0.0:
+            vote[i] += 3
+
+
 @compiled
 def _split_groups(groups, obs, alive):
     """Renumber the alive particles' groups by ``(group, observation)``, densely, in order of first appearance;
@@ -315,16 +343,22 @@ def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zon
 
 
 @compiled
-def default_votes(states, groups, weights, m, ego_route, offset, shared, zones, allowed, P):
-    """The rollout driver's ``a_acc`` per particle, as its group's weighted majority (a history-based policy)."""
+def default_votes(states, groups, weights, pin, m, ego_route, offset, shared, zones, allowed, iov, P):
+    """The rollout driver's action per particle: its group's weighted-majority ``a_acc`` and, with CPoD not
+    pinned (``pin < 0``), its group's CPoD choice (:func:`_with_cpod`); a history-based policy."""
     n = states.shape[0]
     work = _scratch(m + 1)
     vote = np.empty(n, dtype=np.int64)
+    gain = np.empty(n)
+    alive = np.ones(n, dtype=np.bool_)
     num_groups = 0
     for i in range(n):
         vote[i] = _vote_one(states[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1], work[2], work[3])
+        gain[i] = _cpod_gain(m, iov, work[0], work[1], work[2], work[3], offset, shared, P)
         num_groups = max(num_groups, groups[i] + 1)
-    _majority(vote, groups, weights, np.ones(n, dtype=np.bool_), num_groups)
+    _majority(vote, groups, weights, alive, num_groups)
+    if pin < 0:
+        _with_cpod(vote, gain, groups, weights, alive, num_groups, P[P_R_COMM])
     return vote
 
 
@@ -403,21 +437,24 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     rep = _twins(states, u)
     follows = rep != np.arange(n)
     vote = np.empty(n, dtype=np.int64)
+    gain = np.empty(n)
     first = np.empty(n, dtype=np.int64)
     obs = np.empty(n, dtype=np.int64)
     reward = np.empty(n)
     ends = np.empty(n, dtype=np.bool_)
-    a_cpod = max(pin, 0)  # the rollout driver never pays for bytes unless the mode pins ACTIVE
     disc = 1.0
     for t in range(max(horizon, 1)):
         for i in range(n):  # a representative comes before its twins
             if alive[i]:
                 if follows[i]:
-                    vote[i] = vote[rep[i]]
+                    vote[i], gain[i] = vote[rep[i]], gain[rep[i]]
                 else:
                     vote[i] = _vote_one(cur[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1],
                                         work[2], work[3])
+                    gain[i] = _cpod_gain(m, iov, work[0], work[1], work[2], work[3], offset, shared, P)
         _majority(vote, groups, weights, alive, num_groups)
+        if pin < 0:
+            _with_cpod(vote, gain, groups, weights, alive, num_groups, P[P_R_COMM])
         if t == 0:
             first[:] = vote
         if horizon == 0:
@@ -432,9 +469,10 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
                 reward[i], obs[i], ends[i] = reward[j], obs[j], ends[j]
             else:
                 follows[i] = False  # a different action: from here on it steps on its own
-                reward[i], obs[i], ends[i] = _step_one(cur[i], nxt[i], a_cpod, vote[i], u[t, i], m, ego_route, v_ref,
-                                                       offset, shared, zones, allowed, speed_factor, coop, iov,
-                                                       goal_s, P, work)
+                a_cpod = vote[i] // 3 if pin < 0 else pin
+                reward[i], obs[i], ends[i] = _step_one(cur[i], nxt[i], a_cpod, vote[i] % 3, u[t, i], m, ego_route,
+                                                       v_ref, offset, shared, zones, allowed, speed_factor, coop,
+                                                       iov, goal_s, P, work)
             values[i] += disc * reward[i]
             if ends[i]:
                 alive[i] = False
@@ -499,7 +537,7 @@ def warm_up() -> None:
              0, 100.0, P)
     one = np.zeros(1, dtype=np.int64)
     step_batch(states, one, -1, np.full(1, 0.5), *model)
-    default_votes(states, one, np.ones(1), 1, 0, table, table, zones, model[6], P)
+    default_votes(states, one, np.ones(1), -1, 1, 0, table, table, zones, model[6], 0, P)
     rollouts(states, one, np.ones(1), np.full((2, 1), 0.5), 0.95, -1, *model)
     upper_bounds(states, 100.0, 0, P, 0.95, np.arange(3.0), np.arange(3.0), np.zeros((3, 3)))
     bilinear(np.arange(3.0), np.arange(3.0), np.zeros((3, 3)), np.ones(2), np.ones(2))

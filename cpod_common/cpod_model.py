@@ -301,12 +301,14 @@ class CpodModel(BatchPOMDP):
         """A cautious driver: brake for what is ahead or for a priority vehicle, else follow the limit.
 
         Each particle votes; every group then takes its weighted majority, so the action depends only on the
-        history (a valid lower bound). CPoD stays DEACTIVE: it never pays for bytes. With cpod unpinned,
-        action == acc means DEACTIVE; pinned, the pin applies.
+        history (a valid lower bound). With CPoD unpinned, a group goes ACTIVE where what ACTIVE earns its
+        particles now (R_intention where the IOV is not NORMAL, R_TTC where the ego closes on it under the
+        threshold) outweighs R_comm, in the weighted mean: the bytes are bought when they pay this step.
+        Pinned, the pin applies and the action is ``a_acc``.
         """
         m, route, _, offset, shared, zones, allowed = self._kernel_model[:7]
-        return kernels.default_votes(_c(states), _c(groups, np.int64), _c(weights), m, route, offset, shared, zones,
-                                     allowed, self._params)
+        return kernels.default_votes(_c(states), _c(groups, np.int64), _c(weights), self._pin, m, route, offset,
+                                     shared, zones, allowed, self._iov, self._params)
 
     def rollout(self, states, groups, weights, random_numbers):
         """:meth:`default_action` rolled out for ``len(random_numbers)`` steps and closed by :meth:`tail_value`,
