@@ -4,7 +4,11 @@ The model's arithmetic is a few dozen small operations per vehicle pair. As nump
 particles, each operation cost more in call overhead than in arithmetic (about 0.25 ms a step, 0.3 s a
 decision). numba compiles these loops once per machine (``cache=True`` keeps the machine code under
 ``__pycache__``; the first compile takes ~10 s, loading it ~0.5 s, see :func:`warm_up`), and a step of 100
-particles then takes tens of microseconds, with the same numbers as the numpy code to the last bit.
+particles then takes under ten microseconds, with the same numbers as the numpy code to the last bit.
+
+The particle loops live in :func:`_step_rows` and :func:`_vote_rows`, each called once per batch: a
+per-particle inlined function with a dozen array arguments paid a reference-count increment and decrement
+per array per call, which cost several times its arithmetic.
 :class:`~cpod_common.cpod_model.CpodModel` documents the model; this module only evaluates it.
 
 Layout (see ``cpod_model``): a particle row is ``[s_ego, v_ego, (s, v, intention, route) × M]``. Joint index 0
@@ -108,16 +112,17 @@ def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin):
 
 
 @inlined
-def _load(row, m, ego_route, S, V, R, I):
-    S[0] = row[0]
-    V[0] = row[1]
+def _load(states, i, m, ego_route, S, V, R, I):
+    """Particle ``i`` of ``states`` into the joint arrays (index 0 the ego, ``1 + j`` vehicle ``j``)."""
+    S[0] = states[i, 0]
+    V[0] = states[i, 1]
     R[0] = ego_route
     for j in range(m):
         c = 2 + 4 * j
-        S[j + 1] = row[c]
-        V[j + 1] = row[c + 1]
-        I[j + 1] = np.int64(row[c + 2])
-        R[j + 1] = np.int64(row[c + 3])
+        S[j + 1] = states[i, c]
+        V[j + 1] = states[i, c + 1]
+        I[j + 1] = np.int64(states[i, c + 2])
+        R[j + 1] = np.int64(states[i, c + 3])
 
 
 @inlined
@@ -132,116 +137,140 @@ def _scratch(k1):
             np.empty(k1), np.empty(k1))
 
 
-@inlined
-def _step_one(row, out, a_cpod, a_acc, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop,
-              iov, goal_s, P, work):
-    """One particle ``row`` under ``(a_cpod, a_acc)``: writes the next state into ``out``; returns
-    ``(reward, obs_key, terminal)``."""
-    S, V, R, I, A, S1, V1 = work
+@compiled
+def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop,
+               iov, goal_s, P, reward, obs, terminal):
+    """Step each particle ``i`` with ``todo[i]`` under its action ``act[i]`` (``3 * a_cpod + a_acc``, or ``a_acc``
+    with ``a_cpod`` pinned to ``pin`` >= 0): writes ``nxt[i]``, ``reward[i]``, ``obs[i]`` and ``terminal[i]``.
+
+    The particle loop lives here, not around a per-particle function: an inlined call per particle with a
+    dozen array arguments cost more in reference counting than its arithmetic.
+    """
+    S, V, R, I, A, S1, V1 = _scratch(m + 1)
     k1 = m + 1
     dt, L = P[P_DT], P[P_LEN]
     g_max = v_ref.shape[1] - 1
     nz = zones.shape[0]
-    _load(row, m, ego_route, S, V, R, I)
-    # obstacles, paper Eq. (4)-(6): intention speed, IDM to the leader, yielding with probability p_yield
-    for j in range(1, k1):
-        target = speed_factor[I[j]] * v_ref[R[j], min(np.int64(S[j] * GRID_INV), g_max)]
-        a = min(max(P[P_GAIN] * (target - V[j]), -P[P_BRAKE]), P[P_MAX_ACCEL])
-        best, lead = INF, 0
-        for k in range(k1):
-            if k != j:
-                g = _gap_on(j, k, S, R, offset, shared, L)
-                if g < best:
-                    best, lead = g, k
-        a = min(a, _idm(V[j], best, V[lead], P))
-        if I[j] != AGGRESSIVE and _uniform(u, j) < P[P_P_YIELD]:
-            stop = _give_way_stop(j, S, V, R, zones, L, P[P_MAX_ACCEL], 0.5 * L, P[P_YIELD_MARGIN])
-            if stop < INF:
-                a = min(a, _idm(V[j], stop - S[j], 0.0, P))
-        a += (2.0 * _uniform(u, m + j) - 1.0) * P[P_NOISE]
-        A[j] = min(max(a, -P[P_BRAKE] - 2.0), P[P_MAX_ACCEL])
-    # the ego through its speed governor
-    a = P[P_ACCEL] if a_acc == ACCELERATE else (P[P_DECEL] if a_acc == DECELERATE else 0.0)
-    limit = _allowed_at(allowed, S[0])
-    if a_acc != DECELERATE and V[0] + a * dt > limit:
-        a = max((limit - V[0]) / dt, -P[P_COMFORT])
-    A[0] = a
-    for j in range(k1):
-        V1[j] = max(V[j] + A[j] * dt, 0.0)
-        S1[j] = S[j] + 0.5 * (V[j] + V1[j]) * dt
-    out[0] = S1[0]
-    out[1] = V1[0]
-    for j in range(m):
-        c = 2 + 4 * j
-        out[c] = S1[j + 1]
-        out[c + 1] = V1[j + 1]
-        out[c + 2] = row[c + 2]
-        out[c + 3] = row[c + 3]
-    # rewards, paper §IV-B-5
-    crash = False
-    iov_gap = INF
-    for j in range(1, k1):
-        g = _gap_on(0, j, S1, R, offset, shared, L)
-        if j == iov + 1:
-            iov_gap = g
-        if g < P[P_CRASH_MARGIN] or _gap_on(j, 0, S1, R, offset, shared, L) < 0.0:
-            crash = True
-    for z in range(nz):
-        if np.int64(zones[z, 0]) != ego_route or not (zones[z, 2] < S1[0] < zones[z, 3]):
+    for i in range(cur.shape[0]):
+        if not todo[i]:
             continue
-        q = np.int64(zones[z, 1])
+        action = act[i] if pin < 0 else 3 * pin + act[i]
+        a_cpod, a_acc = action // 3, action % 3
+        ui = u[i]
+        _load(cur, i, m, ego_route, S, V, R, I)
+        # obstacles, paper Eq. (4)-(6): intention speed, IDM to the leader, yielding with probability p_yield
         for j in range(1, k1):
-            if R[j] == q and zones[z, 4] < S1[j] < zones[z, 5]:
+            target = speed_factor[I[j]] * v_ref[R[j], min(np.int64(S[j] * GRID_INV), g_max)]
+            a = min(max(P[P_GAIN] * (target - V[j]), -P[P_BRAKE]), P[P_MAX_ACCEL])
+            best, lead = INF, 0
+            for k in range(k1):
+                if k != j:
+                    g = _gap_on(j, k, S, R, offset, shared, L)
+                    if g < best:
+                        best, lead = g, k
+            a = min(a, _idm(V[j], best, V[lead], P))
+            if I[j] != AGGRESSIVE and _uniform(ui, j) < P[P_P_YIELD]:
+                stop = _give_way_stop(j, S, V, R, zones, L, P[P_MAX_ACCEL], 0.5 * L, P[P_YIELD_MARGIN])
+                if stop < INF:
+                    a = min(a, _idm(V[j], stop - S[j], 0.0, P))
+            a += (2.0 * _uniform(ui, m + j) - 1.0) * P[P_NOISE]
+            A[j] = min(max(a, -P[P_BRAKE] - 2.0), P[P_MAX_ACCEL])
+        # the ego through its speed governor
+        a = P[P_ACCEL] if a_acc == ACCELERATE else (P[P_DECEL] if a_acc == DECELERATE else 0.0)
+        limit = _allowed_at(allowed, S[0])
+        if a_acc != DECELERATE and V[0] + a * dt > limit:
+            a = max((limit - V[0]) / dt, -P[P_COMFORT])
+        A[0] = a
+        for j in range(k1):
+            V1[j] = max(V[j] + A[j] * dt, 0.0)
+            S1[j] = S[j] + 0.5 * (V[j] + V1[j]) * dt
+        nxt[i, 0] = S1[0]
+        nxt[i, 1] = V1[0]
+        for j in range(m):
+            c = 2 + 4 * j
+            nxt[i, c] = S1[j + 1]
+            nxt[i, c + 1] = V1[j + 1]
+            nxt[i, c + 2] = cur[i, c + 2]
+            nxt[i, c + 3] = cur[i, c + 3]
+        # rewards, paper §IV-B-5
+        crash = False
+        iov_gap = INF
+        for j in range(1, k1):
+            g = _gap_on(0, j, S1, R, offset, shared, L)
+            if j == iov + 1:
+                iov_gap = g
+            if g < P[P_CRASH_MARGIN] or _gap_on(j, 0, S1, R, offset, shared, L) < 0.0:
                 crash = True
-    goal = S1[0] >= goal_s and not crash
-    active = a_cpod == 1
-    r = P[P_K_SPEED] * V1[0] / P[P_V_MAX] + (P[P_R_ACTION] if a_acc != CONSTANT else 0.0)
-    r += P[P_R_COMM] if active else 0.0
-    if iov >= 0:
-        closing = V1[0] - V1[iov + 1]
-        ttc = iov_gap / max(closing, 1e-3) if closing > 1e-3 else INF
-        r += P[P_R_INTENTION] if (active and I[iov + 1] != NORMAL) else 0.0
-        r += P[P_R_TTC] if (active and ttc < P[P_TTC]) else 0.0
-    if crash:  # a crash costs more the faster the ego goes, so that braking pays even when it is certain
-        r = P[P_R_CRASH] * (1.0 + P[P_CRASH_SPEED] * V1[0] / P[P_V_MAX])
-    if goal:
-        r += P[P_R_GOAL]
-    # binned speeds; cooperative-only vehicles are seen only after an ACTIVE step
-    key = np.int64(0)
-    for j in range(min(k1, MAX_OBS_SLOTS)):
-        b = np.int64(min(V1[j] * (1.0 / P[P_SPEED_BIN]), 62.0))
-        if j > 0 and coop[j - 1] and not active:
-            b = 63
-        key = key * 64 + b
-    return r, key * 2 + (1 if active else 0), crash or goal
+        for z in range(nz):
+            if np.int64(zones[z, 0]) != ego_route or not (zones[z, 2] < S1[0] < zones[z, 3]):
+                continue
+            q = np.int64(zones[z, 1])
+            for j in range(1, k1):
+                if R[j] == q and zones[z, 4] < S1[j] < zones[z, 5]:
+                    crash = True
+        goal = S1[0] >= goal_s and not crash
+        active = a_cpod == 1
+        r = P[P_K_SPEED] * V1[0] / P[P_V_MAX] + (P[P_R_ACTION] if a_acc != CONSTANT else 0.0)
+        r += P[P_R_COMM] if active else 0.0
+        if iov >= 0:
+            closing = V1[0] - V1[iov + 1]
+            ttc = iov_gap / max(closing, 1e-3) if closing > 1e-3 else INF
+            r += P[P_R_INTENTION] if (active and I[iov + 1] != NORMAL) else 0.0
+            r += P[P_R_TTC] if (active and ttc < P[P_TTC]) else 0.0
+        if crash:  # a crash costs more the faster the ego goes, so that braking pays even when it is certain
+            r = P[P_R_CRASH] * (1.0 + P[P_CRASH_SPEED] * V1[0] / P[P_V_MAX])
+        if goal:
+            r += P[P_R_GOAL]
+        # binned speeds; cooperative-only vehicles are seen only after an ACTIVE step
+        key = np.int64(0)
+        for j in range(min(k1, MAX_OBS_SLOTS)):
+            b = np.int64(min(V1[j] * (1.0 / P[P_SPEED_BIN]), 62.0))
+            if j > 0 and coop[j - 1] and not active:
+                b = 63
+            key = key * 64 + b
+        reward[i], obs[i], terminal[i] = r, key * 2 + (1 if active else 0), crash or goal
 
 
-@inlined
-def _vote_one(row, m, ego_route, offset, shared, zones, allowed, P, S, V, R, I):
-    """The cautious rollout driver's own ``a_acc`` for one particle (before the group's majority)."""
+@compiled
+def _vote_rows(states, todo, vote, gain, m, ego_route, offset, shared, zones, allowed, iov, P):
+    """For each particle ``i`` with ``todo[i]``: the cautious rollout driver's own ``a_acc`` (before its group's
+    majority) into ``vote[i]``, and what ACTIVE would earn it now, before R_comm, into ``gain[i]``: R_intention
+    if its IOV is not NORMAL, R_TTC if the ego closes on the IOV under the TTC threshold."""
+    S, V, R, I = _scratch(m + 1)[:4]
     k1 = m + 1
     L, dt = P[P_LEN], P[P_DT]
-    _load(row, m, ego_route, S, V, R, I)
-    v0 = V[0]
-    g0, vl0 = INF, v0
-    if m > 0:
-        lead = 1
-        for j in range(1, k1):
-            g = _gap_on(0, j, S, R, offset, shared, L)
-            if g < g0:
-                g0, lead = g, j
-        vl0 = V[lead]
-    desired = P[P_MIN_GAP] + v0 * P[P_HEADWAY]
-    closing = v0 - vl0
-    ttc = g0 / max(closing, 1e-3) if closing > 1e-3 else INF
-    brake_dist = v0 * v0 / (2.0 * abs(P[P_DECEL]))
-    # where the ego must stop to give way at its next conflict zone (it plans to clear it at its own accel)
-    ego_stop = _give_way_stop(0, S, V, R, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M, P[P_YIELD_MARGIN])
-    if g0 < desired or ttc < 3.0 or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
-        return DECELERATE
-    if v0 < _allowed_at(allowed, S[0]) - 0.5 and g0 > 1.5 * desired + 5.0:
-        return ACCELERATE
-    return CONSTANT
+    for i in range(states.shape[0]):
+        if not todo[i]:
+            continue
+        _load(states, i, m, ego_route, S, V, R, I)
+        v0 = V[0]
+        g0, vl0 = INF, v0
+        if m > 0:
+            lead = 1
+            for j in range(1, k1):
+                g = _gap_on(0, j, S, R, offset, shared, L)
+                if g < g0:
+                    g0, lead = g, j
+            vl0 = V[lead]
+        desired = P[P_MIN_GAP] + v0 * P[P_HEADWAY]
+        closing = v0 - vl0
+        ttc = g0 / max(closing, 1e-3) if closing > 1e-3 else INF
+        brake_dist = v0 * v0 / (2.0 * abs(P[P_DECEL]))
+        # where the ego must stop to give way at its next conflict zone (it plans to clear it at its own accel)
+        ego_stop = _give_way_stop(0, S, V, R, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M, P[P_YIELD_MARGIN])
+        if g0 < desired or ttc < 3.0 or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
+            vote[i] = DECELERATE
+        elif v0 < _allowed_at(allowed, S[0]) - 0.5 and g0 > 1.5 * desired + 5.0:
+            vote[i] = ACCELERATE
+        else:
+            vote[i] = CONSTANT
+        gain[i] = 0.0
+        if 0 <= iov < m:
+            k = iov + 1
+            gain[i] = P[P_R_INTENTION] if I[k] != NORMAL else 0.0
+            closing_iov = V[0] - V[k]
+            if closing_iov > 1e-3 and _gap_on(0, k, S, R, offset, shared, L) / closing_iov < P[P_TTC]:
+                gain[i] += P[P_R_TTC]
 
 
 @compiled
@@ -263,20 +292,6 @@ def _majority(vote, groups, weights, alive, num_groups):
     for i in range(len(vote)):
         if alive[i]:
             vote[i] = best[groups[i]]
-
-
-@inlined
-def _cpod_gain(m, iov, S, V, R, I, offset, shared, P):
-    """What ACTIVE earns one particle now, before R_comm: R_intention if its IOV is not NORMAL, and R_TTC if
-    the ego closes on the IOV under the TTC threshold (on the loaded joint state ``S, V, R, I``)."""
-    if iov < 0 or iov >= m:
-        return 0.0
-    k = iov + 1
-    gain = P[P_R_INTENTION] if I[k] != NORMAL else 0.0
-    closing = V[0] - V[k]
-    if closing > 1e-3 and _gap_on(0, k, S, R, offset, shared, P[P_LEN]) / closing < P[P_TTC]:
-        gain += P[P_R_TTC]
-    return gain
 
 
 @compiled
@@ -330,15 +345,12 @@ def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zon
     """Step every particle under its own action (``3 * a_cpod + a_acc``, or ``a_acc`` with ``a_cpod`` pinned to
     ``pin`` >= 0); returns ``(next_states, rewards, obs_keys, terminal)``."""
     n = states.shape[0]
-    work = _scratch(m + 1)
     nxt = np.empty_like(states)
     reward = np.empty(n)
     obs = np.empty(n, dtype=np.int64)
     terminal = np.empty(n, dtype=np.bool_)
-    for i in range(n):
-        a = actions[i] if pin < 0 else 3 * pin + actions[i]
-        reward[i], obs[i], terminal[i] = _step_one(states[i], nxt[i], a // 3, a % 3, u[i], m, ego_route, v_ref, offset,
-                                                   shared, zones, allowed, speed_factor, coop, iov, goal_s, P, work)
+    _step_rows(states, nxt, np.ones(n, dtype=np.bool_), actions, pin, u, m, ego_route, v_ref, offset, shared, zones,
+               allowed, speed_factor, coop, iov, goal_s, P, reward, obs, terminal)
     return nxt, reward, obs, terminal
 
 
@@ -347,14 +359,12 @@ def default_votes(states, groups, weights, pin, m, ego_route, offset, shared, zo
     """The rollout driver's action per particle: its group's weighted-majority ``a_acc`` and, with CPoD not
     pinned (``pin < 0``), its group's CPoD choice (:func:`_with_cpod`); a history-based policy."""
     n = states.shape[0]
-    work = _scratch(m + 1)
     vote = np.empty(n, dtype=np.int64)
     gain = np.empty(n)
     alive = np.ones(n, dtype=np.bool_)
+    _vote_rows(states, alive, vote, gain, m, ego_route, offset, shared, zones, allowed, iov, P)
     num_groups = 0
     for i in range(n):
-        vote[i] = _vote_one(states[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1], work[2], work[3])
-        gain[i] = _cpod_gain(m, iov, work[0], work[1], work[2], work[3], offset, shared, P)
         num_groups = max(num_groups, groups[i] + 1)
     _majority(vote, groups, weights, alive, num_groups)
     if pin < 0:
@@ -378,24 +388,20 @@ def _twins(states, u):
         return rep
     bits = states.view(np.uint64)
     ubits = u.view(np.uint64)
+    size = 16
+    while size < 2 * n:
+        size *= 2
+    slot = np.full(size, -1, dtype=np.int64)  # open addressing: the representative seen first per hash
     h = np.empty(n, dtype=np.uint64)
     for i in range(n):
         x = _mix(ubits[0, i])
         for c in range(d):
             x = _mix(x ^ bits[i, c])
         h[i] = x
-    order = np.argsort(h, kind="mergesort")  # stable: a run of equal hashes comes in increasing index
-    r = 0
-    while r < n:
-        e = r + 1
-        while e < n and h[order[e]] == h[order[r]]:
-            e += 1
-        for a in range(r + 1, e):
-            i = order[a]
-            for b in range(r, a):
-                j = order[b]
-                if rep[j] != j:
-                    continue
+        k = np.int64(x & np.uint64(size - 1))
+        while slot[k] >= 0:
+            j = slot[k]
+            if h[j] == x:
                 same = True
                 for c in range(d):
                     if bits[i, c] != bits[j, c]:
@@ -408,7 +414,9 @@ def _twins(states, u):
                 if same:
                     rep[i] = j
                     break
-        r = e
+            k = (k + 1) & (size - 1)
+        if rep[i] == i:
+            slot[k] = i
     return rep
 
 
@@ -425,7 +433,6 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     """
     n = states.shape[0]
     horizon = u.shape[0]
-    work = _scratch(m + 1)
     cur = states.copy()
     nxt = np.empty_like(states)
     values = np.zeros(n)
@@ -443,15 +450,14 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     reward = np.empty(n)
     ends = np.empty(n, dtype=np.bool_)
     disc = 1.0
+    todo = np.empty(n, dtype=np.bool_)
     for t in range(max(horizon, 1)):
-        for i in range(n):  # a representative comes before its twins
-            if alive[i]:
-                if follows[i]:
-                    vote[i], gain[i] = vote[rep[i]], gain[rep[i]]
-                else:
-                    vote[i] = _vote_one(cur[i], m, ego_route, offset, shared, zones, allowed, P, work[0], work[1],
-                                        work[2], work[3])
-                    gain[i] = _cpod_gain(m, iov, work[0], work[1], work[2], work[3], offset, shared, P)
+        for i in range(n):
+            todo[i] = alive[i] and not follows[i]
+        _vote_rows(cur, todo, vote, gain, m, ego_route, offset, shared, zones, allowed, iov, P)
+        for i in range(n):  # a twin has its representative's state
+            if alive[i] and follows[i]:
+                vote[i], gain[i] = vote[rep[i]], gain[rep[i]]
         _majority(vote, groups, weights, alive, num_groups)
         if pin < 0:
             _with_cpod(vote, gain, groups, weights, alive, num_groups, P[P_R_COMM])
@@ -459,20 +465,20 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
             first[:] = vote
         if horizon == 0:
             break
+        for i in range(n):
+            if alive[i] and follows[i] and vote[i] != vote[rep[i]]:
+                follows[i] = False  # a different action: from here on it steps on its own
+            todo[i] = alive[i] and not follows[i]
+        _step_rows(cur, nxt, todo, vote, pin, u[t], m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor,
+                   coop, iov, goal_s, P, reward, obs, ends)
         any_alive = False
         for i in range(n):
             if not alive[i]:
                 continue
-            j = rep[i]
-            if follows[i] and vote[i] == vote[j]:
+            if follows[i]:
+                j = rep[i]
                 nxt[i] = nxt[j]
                 reward[i], obs[i], ends[i] = reward[j], obs[j], ends[j]
-            else:
-                follows[i] = False  # a different action: from here on it steps on its own
-                a_cpod = vote[i] // 3 if pin < 0 else pin
-                reward[i], obs[i], ends[i] = _step_one(cur[i], nxt[i], a_cpod, vote[i] % 3, u[t, i], m, ego_route,
-                                                       v_ref, offset, shared, zones, allowed, speed_factor, coop,
-                                                       iov, goal_s, P, work)
             values[i] += disc * reward[i]
             if ends[i]:
                 alive[i] = False
