@@ -1,10 +1,11 @@
 """Benchmark: the CPoD planner's time per decision, and decision quality against its wall budget.
 
     python -m benchmarks.planner                       # timing at the default K, D and trial budget
-    python -m benchmarks.planner --sweep --trials 20   # wall budgets 0.05 … 0.4 s: BOC, MOC, collisions
+    python -m benchmarks.planner --sweep --trials 20   # wall budgets 0.05 … 0.4 s and the default trial budget
 
 Timing runs whole in-process trials (fixed seeds) and records every decision's planning time. The sweep
-runs each budget on the same drawn situations (seeds 0 … trials-1), in cpod mode. Speed is shared-machine
+runs each budget, and the scenario's own trial budget, on the same drawn situations (seeds 0 … trials-1), in
+cpod mode, and sets each one's BOC against the largest budget's, seed by seed. Speed is shared-machine
 wall time: quote medians and ratios from one run.
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from cpod_common import scenarios
 from cpod_common.ego_agent import EgoAgent, PlannerConfig
+from cpod_common.evaluation import mean_ci
 from cpod_common.road_context import RoadContext
 from cpod_common.simulation import Simulation, default_agents
 
@@ -46,24 +48,37 @@ def timing(names, seeds, jobs):
               f"{len(times)} decisions, p50 {np.percentile(times, 50):6.1f} ms, p95 {np.percentile(times, 95):6.1f} ms")
 
 
-def sweep(names, trials, jobs):
+def sweep(names, trials, jobs, budgets=BUDGETS, trial_budgets=()):
+    """Each wall budget, and each trial budget (the scenario's own when none is given), on the same seeds; BOC
+    against the largest wall budget as a paired difference per seed."""
     for name in names:
         base = PlannerConfig.from_table(scenarios.load(name).planner)
+        settings = {f"{b:.2f} s": dataclasses.replace(base, max_trials=None, time_per_move=b) for b in budgets}
+        for n in trial_budgets or (base.max_trials,):
+            settings[f"{n} trials"] = dataclasses.replace(base, max_trials=n)
         rows = {}
-        for budget in BUDGETS:
-            cfg = dataclasses.replace(base, max_trials=None, time_per_move=budget)
+        for label, cfg in settings.items():
             with ProcessPoolExecutor(jobs) as pool:
                 out = list(pool.map(run_trial, [name] * trials, range(trials), [cfg] * trials))
             boc = np.array([m["boc_m"] for m, _, _ in out], dtype=float)
             moc = np.array([m["moc_m"] for m, _, _ in out], dtype=float)
             coll = sum(m["collisions"] for m, _, _ in out)
+            times = np.concatenate([t for _, t, _ in out]) * 1e3
             tr = np.concatenate([t for _, _, t in out])
-            rows[budget] = (np.nanmean(boc), np.nanmean(moc), coll, np.median(tr))
-            print(f"{name:12s} budget {budget:4.2f} s: BOC {rows[budget][0]:5.2f} m, MOC {rows[budget][1]:5.2f} m, "
-                  f"collisions {coll}, median trials {rows[budget][3]:.0f} ({trials} trials)", flush=True)
-        ref = rows[BUDGETS[-1]][0]
-        for budget, (boc, *_rest) in rows.items():
-            print(f"{name:12s} budget {budget:4.2f} s: BOC {100 * (boc - ref) / ref:+5.1f}% against {BUDGETS[-1]} s")
+            rows[label] = boc
+            print(f"{name:12s} {label:>10s}: BOC {np.nanmean(boc):5.2f} m, MOC {np.nanmean(moc):5.2f} m, "
+                  f"collisions {coll}, median trials {np.median(tr):.0f}, decision p50 {np.percentile(times, 50):5.1f} "
+                  f"ms p95 {np.percentile(times, 95):5.1f} ms ({trials} trials)", flush=True)
+        ref_label = f"{max(budgets):.2f} s"
+        ref = rows[ref_label]
+        for label, boc in rows.items():
+            if label == ref_label:
+                continue
+            d = mean_ci((boc - ref).tolist())
+            mean, (lo, hi) = d["mean"], d["ci"]
+            pct = 100 * mean / np.nanmean(ref)
+            print(f"{name:12s} {label:>10s}: BOC {pct:+5.1f}% against {ref_label} "
+                  f"(paired {mean:+.2f} m [{lo:+.2f}, {hi:+.2f}])")
 
 
 def main(argv=None):
@@ -72,15 +87,24 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=4, help="trials for the timing run")
     p.add_argument("--sweep", action="store_true", help="also sweep the wall budgets")
     p.add_argument("--trials", type=int, default=20, help="trials per budget in the sweep")
+    p.add_argument("--budgets", default=",".join(map(str, BUDGETS)), help="wall budgets of the sweep [s]")
+    p.add_argument("--trial-budgets", default="", help="trial budgets of the sweep (default: the scenario's)")
     p.add_argument("--jobs", type=int, default=2)
     a = p.parse_args(argv)
     if a.seeds < 1 or a.trials < 1 or a.jobs < 1:
         p.error("--seeds, --trials and --jobs must be positive")
+    try:
+        budgets = tuple(float(b) for b in a.budgets.split(","))
+        trial_budgets = tuple(int(n) for n in a.trial_budgets.split(",")) if a.trial_budgets else ()
+    except ValueError as e:
+        p.error(f"--budgets / --trial-budgets: {e}")
+    if not budgets or min(budgets) <= 0 or any(n < 1 for n in trial_budgets):
+        p.error("--budgets and --trial-budgets must be positive")
     names = a.scenarios.split(",")
     t0 = time.perf_counter()
     timing(names, list(range(a.seeds)), a.jobs)
     if a.sweep:
-        sweep(names, a.trials, a.jobs)
+        sweep(names, a.trials, a.jobs, budgets, trial_budgets)
     print(f"wall {time.perf_counter() - t0:.0f} s")
 
 
