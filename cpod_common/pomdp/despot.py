@@ -355,7 +355,8 @@ class Despot:
         lam = self.config.pruning_constant
         disc = self._disc[d]
         actions = np.repeat(np.arange(num_actions, dtype=np.int64), n)
-        nxt, rew, obs, term = model.step_mixed(np.tile(v.states, (num_actions, 1)), actions, np.tile(rn, num_actions))
+        nxt, rew, obs, term = model.step_mixed(np.concatenate((v.states,) * num_actions), actions,
+                                               np.concatenate((rn,) * num_actions))
         qnodes = [QNode(v, a) for a in range(num_actions)]
         for a, q in enumerate(qnodes):
             q.step_reward = disc * float(np.dot(wv, rew[a * n:(a + 1) * n])) - lam
@@ -373,13 +374,14 @@ class Despot:
             cut = np.flatnonzero((act_o[1:] != act_o[:-1]) | (obs_o[1:] != obs_o[:-1])) + 1
             starts = np.concatenate(([0], cut))
             counts = np.diff(np.append(starts, len(order))).tolist()
-            children = [VNode(None, None, d + 1, 0.0, qnodes[a], k)
-                        for a, k in zip(act_o[starts].tolist(), obs_o[starts].tolist())]
-            sid = np.tile(v.sid, num_actions)[order]
+            children = []
+            for a, k in zip(act_o[starts].tolist(), obs_o[starts].tolist()):
+                child = VNode(None, None, d + 1, 0.0, qnodes[a], k)
+                qnodes[a].children[k] = child
+                children.append(child)
+            sid = v.sid[order % n]  # row a * n + k holds particle k
             self._init_children(children, nxt[order], sid, counts, d + 1)
             self._vnodes += len(children)
-            for child in children:
-                child.parent.children[child.obs] = child
         for q in qnodes:
             lower = upper = q.step_reward
             for child in q.children.values():
@@ -441,7 +443,8 @@ class Despot:
                       model.max_rollout_steps or self.config.max_policy_sim_len)
         groups = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
         w = self._w[sid]
-        streams = self._streams[depth:depth + horizon][:, sid] if horizon > 0 else np.empty((0, n))
+        # np.take keeps the rows C-ordered (fancy indexing the columns would give a Fortran-ordered copy)
+        streams = np.take(self._streams[depth:depth + horizon], sid, axis=1) if horizon > 0 else np.empty((0, n))
         fused = model.rollout(states, groups, w, streams)
         if fused is not None:
             values, acts = fused
