@@ -42,8 +42,10 @@ class PlannerConfig:
 
     num_scenarios: int = 100  # K
     search_depth: int = 20  # D: 10 s ahead at 0.5 s a step
-    rollout_depth: int = 8  # default-policy rollouts stop here and take the model's tail value
-    max_trials: int | None = 30  # a trial budget makes decisions deterministic; None uses wall time
+    # default-policy rollouts stop here and take the model's tail value (brake and wait); at D they run to the
+    # search depth: cut at 8 steps, that tail left the root's lower bound at half of what search finds
+    rollout_depth: int = 20
+    max_trials: int | None = 40  # a trial budget makes decisions deterministic; None uses wall time
     time_per_move: float = 0.1  # wall budget when max_trials is None [s]
     xi: float = 0.95
     pruning_constant: float = 0.0  # lambda
