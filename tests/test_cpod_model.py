@@ -153,3 +153,24 @@ def test_a_decision_runs_the_one_compiled_version_that_warm_up_makes(setting):
                            seed=2)).search_particles(states)
     for name in ("step_batch", "default_votes", "rollouts", "upper_bounds"):
         assert len(getattr(kernels, name).signatures) == 1, (name, getattr(kernels, name).signatures)
+
+
+def test_the_rollout_driver_buys_the_map_only_when_it_pays_this_step(setting):
+    """ACTIVE earns R_intention where the IOV is not NORMAL (and R_TTC when closing fast); the rollout driver
+    pays R_comm for it only where its group's weighted mean gain is larger, and never in a pinned mode."""
+    far = dict(ego_s=60.0, ego_v=5.0)
+    groups, w = np.zeros(50, dtype=np.int64), np.full(50, 1 / 50)
+    stopping = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, (1.0, 0.0, 0.0, 0.0), False)], **far)
+    states = stopping.initial_particles(50, np.random.default_rng(5))
+    assert (stopping.default_action(states, groups, w) >= 3).all()  # 3 * ACTIVE + a_acc
+    normal = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, NORMAL, False)], **far)
+    assert (normal.default_action(normal.initial_particles(50, np.random.default_rng(5)), groups, w) < 3).all()
+    # a group where a third of the particles see a non-NORMAL IOV gains 1/3 < 0.5 = -R_comm: DEACTIVE
+    mixed = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, (1 / 3, 0.0, 2 / 3, 0.0), False)], **far)
+    s = mixed.initial_particles(300, np.random.default_rng(6))
+    share = (s[:, 2 + 2] != 2).mean()
+    votes = mixed.default_action(s, np.zeros(300, dtype=np.int64), np.full(300, 1 / 300))
+    assert abs(share - 1 / 3) < 0.1 and (votes < 3).all()
+    pinned = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, (1.0, 0.0, 0.0, 0.0), False)], pinned=DEACTIVE,
+                        **far)
+    assert (pinned.default_action(states, groups, w) < 3).all()
