@@ -5,11 +5,11 @@ particles, each operation cost more in call overhead than in arithmetic (about 0
 decision). numba compiles these loops once per machine (``cache=True`` keeps the machine code under
 ``__pycache__``; the first compile takes ~10 s, loading it ~0.5 s, see :func:`warm_up`), and a step of 100
 particles then takes under ten microseconds, with the same numbers as the numpy code to the last bit.
+:class:`~cpod_common.cpod_model.CpodModel` documents the model; this module only evaluates it.
 
 The particle loops live in :func:`_step_rows` and :func:`_vote_rows`, each called once per batch: a
 per-particle inlined function with a dozen array arguments paid a reference-count increment and decrement
 per array per call, which cost several times its arithmetic.
-:class:`~cpod_common.cpod_model.CpodModel` documents the model; this module only evaluates it.
 
 Layout (see ``cpod_model``): a particle row is ``[s_ego, v_ego, (s, v, intention, route) × M]``. Joint index 0
 is the ego, ``1 + j`` is vehicle ``j``. Every vehicle has the ego's length ``L`` (the planner does not know
