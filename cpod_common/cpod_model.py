@@ -327,7 +327,8 @@ class CpodModel(BatchPOMDP):
 
 def _c(a, dtype=np.float64) -> np.ndarray:
     """``a`` as a C-contiguous array of ``dtype``: the one layout the kernels are compiled for (the solver's
-    ``streams[:, sid]`` comes Fortran-ordered; another layout would compile a second version mid-run)."""
+    ``streams[:, sid]`` came Fortran-ordered once, and any caller's array may; another layout would compile
+    a second version mid-run)."""
     return np.ascontiguousarray(a, dtype=dtype)
 
 
