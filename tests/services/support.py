@@ -66,6 +66,15 @@ def wait_listening(port: int, proc: subprocess.Popen, timeout=15.0) -> None:
     raise AssertionError(f"nothing listens on {port} after {timeout} s")
 
 
+def alive(pid: int) -> bool:
+    """Whether a process with this pid still exists."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout=10.0):
     """Signal a child and reap it; returns (exit code, seconds it took)."""
     t = time.monotonic()

@@ -1,13 +1,12 @@
 """`cpod run`: every service its own process, peer to peer on loopback, to the end of the run."""
 
-import os
 import signal
 import subprocess
 import time
 
 import pytest
 
-from .support import PY, ROOT, RUN_MODES, env, run_id
+from .support import PY, ROOT, RUN_MODES, alive, env, run_id
 
 RESULT_KEYS = ("scenario", "mode", "seed", "ticks", "collisions", "boc_m", "moc_m", "time_to_goal_s", "active_share",
                "v2v_bytes_bridge", "v2v_bytes_ego", "decisions", "late")
@@ -24,14 +23,6 @@ def test_a_lockstep_run_completes(runs, scenario, mode):
     assert res["ticks"] > 50 and res["late"] == [] and not res["interrupted"]
     assert res["v2v_bytes_bridge"] == res["v2v_bytes_ego"] == ego["v2v_bytes"]
     assert (len(res["decisions"]) > 0) == (mode != "driver")
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -57,5 +48,5 @@ def test_a_signal_stops_every_child(sig, tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert code == 128 + sig and took < 8
-    assert len(pids) == 5 and not any(_alive(p) for p in pids)
+    assert len(pids) == 5 and not any(alive(p) for p in pids)
     assert "stopped by signal" in proc.stderr.read()

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from .support import PY, ROOT, env, fast_scenario, needs_planner, run_id
+from .support import PY, ROOT, alive, env, fast_scenario, needs_planner, run_id
 
 RUN_TIMEOUT_S = 120  # no test waits longer than this for a run
 
@@ -97,14 +97,6 @@ def started(tmp_path):
     yield start
     for r in runs:
         r.kill()
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def rows(path):
