@@ -609,6 +609,15 @@ class Tick:
     done: bool
 
 
+def tick_out_of_order(tick: Tick, last: int) -> str | None:
+    """Why a service whose newest Tick was ``last`` (-1: none yet) must refuse ``tick``: ``"replay"`` or
+    ``"wrong_tick"``; None when it is next. Each Tick comes in turn (the first seen, then +1), and the world's
+    closing Tick may repeat the last tick."""
+    if last < 0 or tick.tick == last + 1 or (tick.done and tick.tick == last):
+        return None
+    return "replay" if tick.tick <= last else "wrong_tick"
+
+
 @_message()
 @dataclass(frozen=True, slots=True)
 class PlannerStats:

@@ -18,7 +18,7 @@ from cpod_common.messages import (
     ACC_ACTIONS, CPOD_ACTIONS, INTENTIONS, MAX_ITEMS, MAX_PAYLOAD, SCHEMA_VERSION,
     Control, Decision, GroundTruth, LinkStats, MessageError, ObjectState, OwnState,
     PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth,
-    decode, decode_as, encode, validate,
+    decode, decode_as, encode, tick_out_of_order, validate,
 )
 
 NAN, INF = math.nan, math.inf
@@ -641,3 +641,14 @@ def test_decode_speed():
         decode(data)
     per = (time.perf_counter() - t0) / n
     assert per < 0.02, f"{per * 1e3:.2f} ms per 50-object SensingMap"
+
+
+def test_tick_out_of_order_takes_each_tick_in_turn_and_the_closing_repeat():
+    def t(n, done=False):
+        return Tick(tick=n, t=0.1 * n, dt=0.1, done=done)
+
+    assert tick_out_of_order(t(7), -1) is None  # the first one seen
+    assert tick_out_of_order(t(8), 7) is None
+    assert tick_out_of_order(t(7, done=True), 7) is None  # the world's closing Tick repeats the last tick
+    assert tick_out_of_order(t(7), 7) == "replay" and tick_out_of_order(t(3), 7) == "replay"
+    assert tick_out_of_order(t(9), 7) == "wrong_tick"

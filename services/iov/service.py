@@ -28,7 +28,8 @@ from typing import Callable
 
 from cpod_common import scenarios, signing
 from cpod_common.keys import Keys
-from cpod_common.messages import LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as, encode
+from cpod_common.messages import (LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as, encode,
+                                  tick_out_of_order)
 from cpod_common.rejections import Rejections
 from cpod_common.service_agents import AgentUnavailable, make_agent
 from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
@@ -140,9 +141,9 @@ class VehicleNode:
     # counted, and changes nothing. A vehicle takes each world Tick in turn (the first it sees, then +1), a
     # frame only of the Tick in hand, and link reports only of known links, no later than the next tick.
     def on_tick(self, tick: Tick) -> None:
-        if self.world_tick >= 0 and tick.tick != self.world_tick + 1 and not (tick.done and tick.tick == self.world_tick):
-            self.rejected.add("tick", "replay" if tick.tick <= self.world_tick else "wrong_tick",
-                              f"Tick {tick.tick} after {self.world_tick}")
+        reason = tick_out_of_order(tick, self.world_tick)
+        if reason:
+            self.rejected.add("tick", reason, f"Tick {tick.tick} after {self.world_tick}")
             return
         self.world_tick = tick.tick
         if tick.done:

@@ -31,7 +31,8 @@ from pathlib import Path
 from cpod_common import scenarios, signing
 from cpod_common.keys import Keys
 from cpod_common.link_model import Link, link_rng
-from cpod_common.messages import Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode
+from cpod_common.messages import (Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode,
+                                  tick_out_of_order)
 from cpod_common.rejections import Rejections
 from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
@@ -156,10 +157,9 @@ class Bridge:
             self.controls.setdefault(c.tick, set()).add(c.vehicle)
 
     def on_tick(self, t: Tick) -> None:
-        # each Tick in turn (the first seen, then +1); the world's closing Tick may repeat the last tick
-        if self.world_tick >= 0 and t.tick != self.world_tick + 1 and not (t.done and t.tick == self.world_tick):
-            self.rejected.add("tick", "replay" if t.tick <= self.world_tick else "wrong_tick",
-                              f"Tick {t.tick} after {self.world_tick}")
+        reason = tick_out_of_order(t, self.world_tick)
+        if reason:
+            self.rejected.add("tick", reason, f"Tick {t.tick} after {self.world_tick}")
             return
         self.world_tick = t.tick
         self.tick_at.setdefault(t.tick, monotonic())
