@@ -17,7 +17,11 @@ NIPS 2013.  Structure and defaults follow the reference C++ implementation
   lambda is charged per action node (Eq. 5 of the paper) and blocked
   sub-policies are pruned (``ExploitBlockers``);
 * the root action is the one with the best (regularised) lower bound
-  (``OptimalAction``).
+  (``OptimalAction``);
+* a model's :meth:`~BatchPOMDP.decision_reward` (a reward of the decision
+  taken now, scored on the current belief) is added only where the root's
+  action is chosen: the trial's first action and the returned action. The
+  tree's bounds never include it.
 
 Speed matters because the plan improves with trials: a node is expanded by one
 batched ``model.step`` per action, the new children of all actions get their
@@ -181,6 +185,7 @@ class Despot:
         self._streams = np.empty((0, 0))  # (D, K) uniforms
         self._vnodes = 0
         self._qnodes = 0
+        self._decision_reward: np.ndarray | None = None  # per root action, see BatchPOMDP.decision_reward
 
     # ------------------------------------------------------------------ search
     def search(self, belief: ParticleBelief) -> SearchResult:
@@ -204,6 +209,8 @@ class Despot:
         # one uniform per scenario per depth; stored depth-major so a depth is one contiguous row
         self._streams = self.rng.random((c.search_depth, k))
         self._vnodes, self._qnodes = 1, 0
+        bonus = self.model.decision_reward()
+        self._decision_reward = None if bonus is None else np.asarray(bonus, dtype=np.float64)
         root = VNode(states, np.arange(k, dtype=np.int64), 0, float(weights.sum()), None, None)
         self._init_children([root], states, root.sid, [k], 0)
         self.root = root
@@ -229,7 +236,7 @@ class Despot:
             trial_time += time.perf_counter() - t0
             trials += 1
 
-        action, value = self.optimal_action(root)
+        action, value = self.optimal_action(root, self._decision_reward)
         return SearchResult(
             action=action, trials=trials, wall_time=time.perf_counter() - start,
             root_lower=root.lower, root_upper=root.upper, root_value=value,
@@ -251,7 +258,11 @@ class Despot:
                 break
             if cur.children is None:
                 self._expand(cur)
-            qstar = max(cur.children, key=_upper_of)  # a* = argmax_a U(b, a); first on ties
+            if cur is root and self._decision_reward is not None:
+                bonus = self._decision_reward  # a* = argmax_a U(b0, a) + R_now(a)
+                qstar = max(cur.children, key=lambda q: q.upper + bonus[q.action])
+            else:
+                qstar = max(cur.children, key=_upper_of)  # a* = argmax_a U(b, a); first on ties
             root_gap = root.upper - root.lower
             best = None
             best_weu = _NEG_INF
@@ -483,14 +494,20 @@ class Despot:
 
     # ------------------------------------------------------------------ action
     @staticmethod
-    def optimal_action(v: VNode) -> tuple[int, float]:
-        """Action with the best lower bound at ``v``, or its default move (reference ``OptimalAction``)."""
+    def optimal_action(v: VNode, decision_reward: np.ndarray | None = None) -> tuple[int, float]:
+        """Action with the best lower bound at ``v``, or its default move (reference ``OptimalAction``);
+        ``decision_reward`` (per action, at the root) is added to each action's value before comparing."""
+        def now(a: int) -> float:
+            return 0.0 if decision_reward is None else float(decision_reward[a])
+
         best_a, best_v = -1, _NEG_INF
         for q in v.children or ():
-            if q.lower > best_v:
-                best_a, best_v = q.action, q.lower
-        if v.default_value > best_v:
-            best_a, best_v = v.default_action, v.default_value
+            value = q.lower + now(q.action)
+            if value > best_v:
+                best_a, best_v = q.action, value
+        default = v.default_value + now(v.default_action)
+        if default > best_v:
+            best_a, best_v = v.default_action, default
         return best_a, best_v
 
 

@@ -151,6 +151,17 @@ class BatchPOMDP(ABC):
         weights: ``(N,)`` scenario weights (sum over a group = its probability).
         """
 
+    def decision_reward(self) -> np.ndarray | None:
+        """Optional: a reward per root action for the decision being taken now, ``(num_actions,)``, or ``None``.
+
+        It is scored on the current belief (not on a particle), so it is the same at every node below the root
+        and it is kept out of the tree: the solver adds it only where it chooses among the root's actions (the
+        trial's first action and the action it returns). A term that must steer only the choice made now (the
+        CPoD model's R_intention and R_TTC) goes here, so that it cannot make any state of the horizon worth
+        more. Adding the same constant to every action leaves the search exactly as it was.
+        """
+        return None
+
     def rollout(self, states: np.ndarray, groups: np.ndarray, weights: np.ndarray,
                 random_numbers: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Optional: all default-policy rollouts in one call, or ``None`` (the default) for the solver's own.
