@@ -23,7 +23,7 @@ from pathlib import Path
 
 from . import eval_cli, scenarios
 from .keys import validate_run_id
-from .launcher import (RECORDED_SERVICES, Launcher, RunLog, end_reason, finite_or_null, local_services,
+from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
                        recording_outcome)
 from .transport import nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
@@ -134,7 +134,7 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
     res = log.results(scenario=scenario.name, mode=mode, seed=args.seed, ticks=result.ticks,
                       collisions=result.collisions, metrics=result.metrics, late=result.late,
                       v2v_bytes_bridge=result.metrics["v2v_bytes"], v2v_bytes_ego=result.metrics["v2v_bytes"],
-                      end_reason=end_reason(sim.world, sim.ego, sim.goal_s),
+                      end_reason=result.end_reason,
                       extra={"engine": "in-process", "clock": "lockstep", "wall_s": round(wall, 3)})
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(finite_or_null(res), indent=2) + "\n")

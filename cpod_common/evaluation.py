@@ -49,7 +49,11 @@ from .launcher import finite_or_null
 from .service_agents import EGO_MODES, PLANNER_MODES
 
 CSV_COLUMNS = ("scenario", "mode", "trial", "seed", "boc_m", "moc_m", "collisions", "time_to_goal_s",
-               "active_share", "v2v_bytes")
+               "active_share", "v2v_bytes", "end_reason", "obstacle", "ego_first_sight_s", "iov_first_sight_s",
+               "iov_brake_onset_s", "iov_event_s", "info_lead_s")
+# the situation audit's columns (cpod_common.situation): who could see the obstacle when, and the IOV's event
+AUDIT_COLUMNS = ("ego_first_sight_s", "iov_first_sight_s", "iov_brake_onset_s", "iov_event_s", "info_lead_s")
+TEXT_COLUMNS = ("scenario", "mode", "end_reason", "obstacle")
 METRICS = ("boc_m", "moc_m", "collisions", "time_to_goal_s", "active_share", "v2v_bytes")
 PAIRED_METRICS = ("boc_m", "moc_m", "v2v_bytes")
 DEFAULT_MODES = PLANNER_MODES
@@ -144,15 +148,20 @@ def _r(x) -> float | None:
     return round(x, TRACE_DIGITS) if math.isfinite(x) else None
 
 
-def _row(scenario: str, task: TrialTask, metrics: dict) -> dict:
-    def num(k):
-        v = metrics.get(k)
+def _row(scenario: str, task: TrialTask, metrics: dict, end_reason: str) -> dict:
+    def num(v):
         return math.nan if v is None else float(v)
 
+    situation = metrics.get("situation") or {}
+    lead = situation.get("info_lead_s")
+    if lead is None and situation.get("iov_first_sight_s") is not None:
+        lead = math.inf  # the IOV saw the obstacle and the ego's own sensors never did (JSON has no inf)
     return {"scenario": scenario, "mode": task.mode, "trial": task.trial, "seed": task.seed,
-            "boc_m": num("boc_m"), "moc_m": num("moc_m"), "collisions": int(metrics["collisions"]),
-            "time_to_goal_s": num("time_to_goal_s"), "active_share": num("active_share"),
-            "v2v_bytes": int(metrics["v2v_bytes"])}
+            "boc_m": num(metrics.get("boc_m")), "moc_m": num(metrics.get("moc_m")),
+            "collisions": int(metrics["collisions"]), "time_to_goal_s": num(metrics.get("time_to_goal_s")),
+            "active_share": num(metrics.get("active_share")), "v2v_bytes": int(metrics["v2v_bytes"]),
+            "end_reason": end_reason, "obstacle": situation.get("obstacle") or "",
+            **{k: num(situation.get(k)) for k in AUDIT_COLUMNS if k != "info_lead_s"}, "info_lead_s": num(lead)}
 
 
 def decision_record(d) -> dict:
@@ -190,13 +199,14 @@ def run_in_process(scenario: "scenarios.Scenario", mode: str, seed: int, with_tr
             ticks[f"clearance_{o}_m"].append(_r(w.clearance(s.ego, o)))
 
     result = sim.run(on_tick if with_trace else None)
+    metrics = {**result.metrics, "end_reason": result.end_reason}
     trace = None
     if with_trace:
         trace = {"scenario": scenario.name, "mode": mode, "seed": seed, "dt": scenario.sim.dt,
                  "ego": sim.ego, "iov": sim.iov, "obstacles": obstacles, "initial": initial_state(trial), "ticks": ticks,
                  "decisions": [decision_record(d) for d in result.decisions],
-                 "metrics": {k: _r(v) if isinstance(v, float) else v for k, v in result.metrics.items()}}
-    return result.metrics, trace
+                 "metrics": {k: _r(v) if isinstance(v, float) else v for k, v in metrics.items()}}
+    return metrics, trace
 
 
 def run_distributed(scenario: "scenarios.Scenario", mode: str, seed: int, out: Path,
@@ -234,9 +244,9 @@ def run_task(task: TrialTask) -> tuple[dict, dict | None]:
     try:
         if task.distributed:
             res = run_distributed(scenario, task.mode, task.seed, Path(task.out) / "runs" / f"{task.mode}-{task.trial}")
-            return _row(scenario.name, task, res), None
+            return _row(scenario.name, task, res, res.get("end_reason") or ""), None
         metrics, trace = run_in_process(scenario, task.mode, task.seed, task.traces)
-        return _row(scenario.name, task, metrics), trace
+        return _row(scenario.name, task, metrics, metrics["end_reason"]), trace
     except EvalError:
         raise
     except Exception as e:  # one line, naming the trial, back to the parent
@@ -381,7 +391,7 @@ def read_csv(path: Path) -> list[dict]:
     rows = []
     with open(path, newline="") as f:
         for r in csv.DictReader(f):
-            rows.append({k: (r[k] if k in ("scenario", "mode") else int(r[k]) if k in ints
+            rows.append({k: (r[k] if k in TEXT_COLUMNS else int(r[k]) if k in ints
                              else float(r[k]) if r[k] != "" else math.nan) for k in CSV_COLUMNS})
     return rows
 
@@ -403,6 +413,21 @@ def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
     return {"n": n, "mean": mean, "std": std, "ci": [mean - half, mean + half]}
 
 
+def situation_summary(rows: list[dict]) -> dict:
+    """The audit over a mode's trials: in how many the IOV saw the obstacle and had an event for it, and the
+    information lead (the ego's own first sight minus the IOV's; "never" where the ego never saw it)."""
+    leads = [r["info_lead_s"] for r in rows if not math.isnan(r.get("info_lead_s", math.nan))]
+
+    def seconds(x):
+        return "never" if x == math.inf else float(x)
+
+    return {"iov_saw_obstacle": len(leads),
+            "iov_event": sum(math.isfinite(r.get("iov_event_s", math.nan)) for r in rows),
+            "info_lead_s_median": seconds(float(np.median(leads))) if leads else None,
+            "info_lead_s_min": seconds(min(leads)) if leads else None,
+            "info_lead_at_least_1_5_s": sum(x >= 1.5 for x in leads)}
+
+
 def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
     modes = list(modes)
     by = {m: sorted((r for r in rows if r["mode"] == m), key=lambda r: r["trial"]) for m in modes}
@@ -417,6 +442,9 @@ def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
         entry["v2v_bytes_total"] = sum(r["v2v_bytes"] for r in rs)
         entry["boc_defined"] = sum(math.isfinite(r["boc_m"]) for r in rs)
         entry["reached_goal"] = sum(math.isfinite(r["time_to_goal_s"]) for r in rs)
+        reasons = [r.get("end_reason", "") for r in rs]
+        entry["end_reasons"] = {why: reasons.count(why) for why in sorted(set(reasons))}
+        entry["situation"] = situation_summary(rs)
         per_mode[m] = entry
     ref = "cpod" if "cpod" in modes else modes[0]
     paired = {}

@@ -56,11 +56,6 @@ def finite_or_null(d):
     return d
 
 
-def end_reason(world, ego: str, goal_s: float) -> str:
-    """Why a run that went to its end ended (both engines): the ego collided, reached its goal, or the time limit."""
-    return "collision" if world.ego_collided() else "goal" if world.s[ego] >= goal_s else "time_limit"
-
-
 def decision_dict(d: Decision) -> dict:
     return finite_or_null(dataclasses.asdict(d))
 
@@ -87,7 +82,7 @@ class RunLog:
                 late: list, v2v_bytes_bridge: int | None, v2v_bytes_ego: int | None, extra: dict,
                 end_reason: str, partial: bool = False, events: list | None = None, lost: dict | None = None,
                 error: str | None = None) -> dict:
-        """``end_reason``: goal, collision, time_limit, or (``partial``: stopped before the end, ``ticks_done``
+        """``end_reason``: goal, collision, resolved, time_limit (``RunRecorder.end``), or (``partial``: stopped before the end, ``ticks_done``
         ticks stepped) signal, ego_lost; ``events``: the faults seen, e.g. ``{"tick": 31, "kind":
         "vehicle_lost", "vehicle": "iov"}``; ``lost``: vehicle or bridge id -> tick; ``error``: why the run ended
         early. docs/faults.md."""

@@ -30,6 +30,7 @@ class RunResult:
     trajectory: list[dict] = field(default_factory=list)  # per tick: t, and (x, y, v) per vehicle
     late: list[tuple[int, str]] = field(default_factory=list)
     decisions: list = field(default_factory=list)  # the ego's Decision messages
+    end_reason: str = ""  # collision, goal, resolved or time_limit (RunRecorder.end)
 
     def as_dict(self) -> dict:
         return {"scenario": self.scenario, "seed": self.seed, "ticks": self.ticks,
@@ -64,6 +65,7 @@ class Simulation:
         self.goal_s = ego_route.length - scenario.sim.goal_margin
         self.recorder = RunRecorder(self.ego, self.iov, tuple(v.id for v in scenario.vehicles if v.role == "obstacle"),
                                     scenario.sim.dt)
+        self.recorder.start(self.world.states[self.iov].speed if self.iov is not None else None)
         self.decisions: list = []  # the ego's Decision messages, one per decision tick
 
     def _connected(self, vid: str) -> bool:
@@ -73,10 +75,11 @@ class Simulation:
         """One tick: sense, act, exchange maps, integrate. Returns the controls applied."""
         w = self.world
         frames = w.sensor_frames()
-        if self.iov is not None:
-            self.recorder.observe_iov_map(w.tick, {o.id for o in frames[self.iov].map.objects})
-        # a subscription made while acting on the previous tick receives this tick's maps (no link delay)
-        v2v = {vid: self._deliver(vid, frames) for vid in w.ids}
+        self.recorder.observe_maps(w.tick, {vid: f.map for vid, f in frames.items()})
+        # a subscription made while acting on the previous tick receives this tick's maps (no link delay); a
+        # connected vehicle sends its map every [v2v] map_period_s, the rate at which the ego reads it
+        map_tick = w.tick % self.scenario.map_every == 0
+        v2v = {vid: self._deliver(vid, frames) if map_tick else {} for vid in w.ids}
         controls = {vid: self.agents[vid].act(frames[vid], v2v[vid]) for vid in w.ids}
         decision = getattr(self.agents[self.ego], "last_decision", None)
         new_decision = decision is not None and decision.tick == w.tick
@@ -86,7 +89,8 @@ class Simulation:
         clearance = w.clearance(self.ego, self.iov) if self.iov is not None else None
         self.recorder.observe(w.tick, clearance, controls[self.ego].acc,
                               (decision.a_acc, decision.a_cpod) if decision is not None else None,
-                              new_decision, w.s[self.ego] >= self.goal_s)
+                              new_decision, w.s[self.ego] >= self.goal_s, w.states[self.ego].speed,
+                              w.states[self.iov].speed if self.iov is not None else None)
         return controls
 
     def _deliver(self, vid: str, frames: dict[str, SensorFrame]) -> dict[str, SensingMap]:
@@ -103,10 +107,12 @@ class Simulation:
             self.recorder.v2v_bytes += signed_size(len(encode(m)), m.sender, m.seq, m.t)
         return out
 
+    def end_reason(self) -> str | None:
+        """Why the run ends now (``RunRecorder.end``), or None while it goes on."""
+        return self.recorder.end(self.world, self.goal_s, self.scenario.sim.resolve_standstill)
+
     def done(self) -> bool:
-        w = self.world
-        return (w.t >= self.scenario.sim.max_time - 1e-9 or w.ego_collided()
-                or w.s[self.ego] >= self.goal_s)
+        return self.end_reason() is not None
 
     def run(self, on_tick: Callable[["Simulation", dict[str, Control]], None] | None = None) -> RunResult:
         traj = []
@@ -117,4 +123,4 @@ class Simulation:
                 on_tick(self, controls)
         return RunResult(self.scenario.name, self.trial.seed, self.world.tick, list(self.world.collisions),
                          self.recorder.summary(len(self.world.collisions)), traj, list(self.world.late),
-                         list(self.decisions))
+                         list(self.decisions), self.end_reason())

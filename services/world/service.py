@@ -28,7 +28,7 @@ from pathlib import Path
 
 from cpod_common import scenarios
 from cpod_common.keys import Keys
-from cpod_common.launcher import RunLog, end_reason, finite_or_null
+from cpod_common.launcher import RunLog, finite_or_null
 from cpod_common.messages import Control, Decision, LinkStats, MessageError, Tick, decode_as, encode
 from cpod_common.metrics import RunRecorder
 from cpod_common.rejections import Rejections, summary as rejected_summary
@@ -60,6 +60,7 @@ class WorldNode:
         self.goal_s = scenario.network.routes[scenario.ego.route].length - scenario.sim.goal_margin
         self.recorder = RunRecorder(self.ego, self.iov,
                                     tuple(v.id for v in scenario.vehicles if v.role == "obstacle"), scenario.sim.dt)
+        self.recorder.start(self.world.states[self.iov].speed if self.iov is not None else None)
         self.log = RunLog()
         self.sources = [v.id for v in scenario.vehicles if v.connected]
         self.inbox = Inbox()
@@ -266,8 +267,7 @@ class WorldNode:
                 return False
             k = w.tick
             frames = w.sensor_frames()
-            if self.iov is not None:
-                self.recorder.observe_iov_map(k, {o.id for o in frames[self.iov].map.objects})
+            self.recorder.observe_maps(k, {vid: f.map for vid, f in frames.items()})
             truth = self.publish_tick(frames)
             if self.recording is not None:
                 self.record_scene(truth)
@@ -300,7 +300,8 @@ class WorldNode:
             force = self.in_force
             self.recorder.observe(w.tick, clearance, held.acc,
                                   (force.a_acc, force.a_cpod) if force is not None else None,
-                                  decision is not None, w.s[self.ego] >= self.goal_s)
+                                  decision is not None, w.s[self.ego] >= self.goal_s, w.states[self.ego].speed,
+                                  w.states[self.iov].speed if self.iov is not None else None)
             if not quiet and w.tick % per_second == 0:
                 cells = "  ".join(f"s={w.s[v]:6.1f} v={w.states[v].speed:4.1f}" for v in w.ids)
                 gap = clearance if clearance is not None else float("nan")
@@ -315,7 +316,7 @@ class WorldNode:
             return "ego_lost"
         if interrupted:
             return "signal"
-        return end_reason(w, self.ego, self.goal_s)
+        return self.recorder.end(w, self.goal_s, self.scenario.sim.resolve_standstill) or "time_limit"
 
     def record_end(self, interrupted: bool = False) -> None:
         """The last state (tick N, after the last step) and why the run ended."""
@@ -325,13 +326,12 @@ class WorldNode:
         self.record_scene(w.truth())
         why = {"ego_lost": "the ego was lost (partial results)", "signal": "stopped by a signal (partial results)",
                "collision": "the ego collided", "goal": "the ego reached its goal",
+               "resolved": "resolved: the ego stood still behind the stopped IOV ([sim] resolve_standstill_s)",
                "time_limit": "time limit"}[self.end_reason(interrupted)]
         self.recording.end(w.tick, w.t, why)
 
     def done(self) -> bool:
-        w = self.world
-        return (w.t >= self.scenario.sim.max_time - 1e-9 or w.ego_collided()
-                or w.s[self.ego] >= self.goal_s)
+        return self.recorder.end(self.world, self.goal_s, self.scenario.sim.resolve_standstill) is not None
 
     def finish(self) -> None:
         """Tell every service the run is over, and collect the bridge's last reports."""
