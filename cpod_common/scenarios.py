@@ -8,6 +8,7 @@ initial positions and speeds of every vehicle, drawn in file order from ``numpy.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tomllib
@@ -189,6 +190,8 @@ class SimSpec:
     decision_period: float = 0.5  # ego decision period [s] (2 Hz, paper §V-A)
     max_time: float = 40.0  # a trial ends after this much simulated time [s]
     goal_margin: float = 5.0  # the ego's goal is this far before its route's end [m]
+    # a trial ends as ``resolved`` once the ego has stood still behind a stopped IOV this long; None: never [s]
+    resolve_standstill: float | None = None
 
 
 @dataclass(frozen=True)
@@ -200,6 +203,9 @@ class LinkSpec:
     delay_ms: float = 0.0
     bandwidth_kbps: float = 6000.0
     max_map_age_s: float = 0.5  # a receiver drops a V2V map older than this when it is due (stale) [s]
+    # a connected vehicle sends its map on ticks this far apart (from tick 0) while it is wanted; None: at the
+    # decision period, the rate at which the ego reads maps, so that no metered byte goes unused [s]
+    map_period_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -244,6 +250,12 @@ class Scenario:
             if v.id == vid:
                 return v
         raise KeyError(vid)
+
+    @property
+    def map_every(self) -> int:
+        """Ticks between two V2V maps of a connected vehicle (``[v2v] map_period_s``): a map goes out on ticks
+        that are multiples of it."""
+        return max(1, round(self.link.map_period_s / self.sim.dt))
 
     @property
     def ego(self) -> VehicleSpec:
@@ -326,11 +338,10 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
             decision_period=t.num("decision_period_s", sim.decision_period, lo=0.001, hi=10.0),
             max_time=t.num("max_time_s", sim.max_time, lo=0.1, hi=3600.0),
             goal_margin=t.num("goal_margin_m", sim.goal_margin, lo=0.0, hi=1000.0),
+            resolve_standstill=t.num("resolve_standstill_s", None, lo=0.0, hi=3600.0, lo_open=True),
         )
         t.done()
-        ratio = sim.decision_period / sim.dt
-        if abs(ratio - round(ratio)) > 1e-6:
-            t.fail(f"decision_period_s ({sim.decision_period}) is not a whole number of ticks of dt_s ({sim.dt})")
+        _whole_ticks(t, "decision_period_s", sim.decision_period, sim.dt)
 
     sensor = SensorConfig()
     if (t := top.table("sensor")) is not None:
@@ -351,8 +362,13 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
             delay_ms=t.num("delay_ms", link.delay_ms, lo=0.0, hi=60000.0),
             bandwidth_kbps=t.num("bandwidth_kbps", link.bandwidth_kbps, lo=0.0, hi=1e7, lo_open=True),
             max_map_age_s=t.num("max_map_age_s", link.max_map_age_s, lo=0.0, hi=3600.0),
+            map_period_s=t.num("map_period_s", None, lo=0.0, hi=3600.0, lo_open=True),
         )
         t.done()
+        if link.map_period_s is not None:
+            _whole_ticks(t, "map_period_s", link.map_period_s, sim.dt)
+    if link.map_period_s is None:
+        link = dataclasses.replace(link, map_period_s=sim.decision_period)
 
     driver = DriverParams()
     if (t := top.table("driver")) is not None:
@@ -469,6 +485,12 @@ def _start(t: _Table, earlier: list[str]) -> StartSpec:
     if arrive_with is not None and spec.eta_offset is None:
         t.fail("missing required key 'eta_offset_s' for arrive_with")
     return spec
+
+
+def _whole_ticks(t: _Table, key: str, period: float, dt: float) -> None:
+    ratio = period / dt
+    if abs(ratio - round(ratio)) > 1e-6:
+        t.fail(f"{key} ({period}) is not a whole number of ticks of [sim] dt_s ({dt})")
 
 
 def _unique(top: _Table, key: str, ids: list[str]):

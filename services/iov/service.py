@@ -254,7 +254,9 @@ class VehicleNode:
             if (not self.wait_for(lambda: self.uplink_report >= k or BRIDGE_ID in self.lost, self.wait_s)
                     and not self.stopping.is_set()):
                 log(self.service, f"{self.vid}: tick {k}: no uplink report from the bridge; sending on the matching seen now")
-            if self.tx_pub.matching_status.matching:  # on demand: no subscriber at the bridge, no encoding
+            # on demand: no subscriber at the bridge, no encoding; and only every [v2v] map_period_s, the rate at
+            # which the ego reads a map (docs/services.md): no metered byte goes unused
+            if k % self.scenario.map_every == 0 and self.tx_pub.matching_status.matching:
                 data = self.signer.seal(frame.map) if self.signer is not None else encode(frame.map)
                 if self.latency_probe:
                     self.latency["tx"].append((self.vid, frame.map.seq, monotonic()))

@@ -195,7 +195,8 @@ class Bridge:
         for src in sorted(need - set(self.tx_subs)):
             self.tx_subs[src] = self.session.declare_subscriber(
                 self.keys.v2v_tx(src), self.inbox.handler("map", lambda s, src=src: (src, payload(s))))
-        self.expect = need
+        # a source sends its map on [v2v] map_period_s ticks only (the rate the ego reads it, docs/services.md)
+        self.expect = need if k % self.scenario.map_every == 0 else set()
         for src in self.sources:  # after the declarations: a source that gets this has seen them
             up = self.uplink[src]
             self.stats_pub.put(encode(LinkStats(src, BRIDGE_ID, k, up[0], up[1], up[2], 0)))

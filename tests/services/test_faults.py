@@ -198,9 +198,12 @@ def test_a_lossy_late_link_delivers_fewer_maps_two_ticks_late(started, tmp_path)
     assert run.wait() == 0, run.stderr()
     res = run.results()
     ego = json.loads((run.out / "ego.json").read_text())
-    sent = res["ticks"] - 1  # subscribed while acting on tick 0: the IOV sends its map of every later tick
+    # subscribed while acting on tick 0: the IOV sends its map of every later map tick ([v2v] map_period_s)
+    every = round(0.5 / 0.1)
+    sent = len(range(every, res["ticks"], every))
     got = ego["v2v_messages"]
     assert 0.5 * sent < got < 0.85 * sent, (got, sent)  # 30 % lost
+    assert {r[2] % every for r in ego["received"]} == {0}  # only maps of map ticks
     # 200 ms = 2 ticks late: the map of tick k is delivered at k + 2, which the bridge does once every Control
     # of k + 1 is in, so it arrives while the ego holds tick k + 1 or k + 2 (on a perfect link: k - 1 or k)
     assert {r[0] - r[2] for r in ego["received"]} <= {1, 2}

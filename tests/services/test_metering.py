@@ -1,17 +1,21 @@
-"""V2V on demand, metered honestly: bytes move only in the ticks after an ACTIVE decision, and the bridge's
-count equals the ego's to the byte on a lossless link."""
+"""V2V on demand, metered honestly: bytes move only on the map ticks after an ACTIVE decision (a connected vehicle
+sends its map every [v2v] map_period_s, the rate at which the ego reads it), and the bridge's count equals the
+ego's to the byte on a lossless link."""
 
 import pytest
 
 from .support import needs_planner
 
 
+MAP_EVERY = 5  # ticks: the T-junction's decision period (0.5 s) over its tick (0.1 s)
+
+
 def active_after(decisions: list[dict], ticks: int) -> set[int]:
-    """The ticks whose map the ego gets: those after a tick on which the decision in force was ACTIVE."""
+    """The ticks whose map the ego gets: the map ticks after a tick on which the decision in force was ACTIVE."""
     by_tick = {d["tick"]: d["a_cpod"] == "ACTIVE" and d["iov"] is not None for d in decisions}
     out, active = set(), False
     for k in range(ticks):
-        if active:
+        if active and k % MAP_EVERY == 0:
             out.add(k)
         active = by_tick.get(k, active)
     return out
@@ -26,9 +30,9 @@ def check(res, ego, expect: str):
     if expect == "none":
         assert res["v2v_bytes_bridge"] == 0
     elif expect == "every":
-        assert set(received) == set(range(1, ticks))  # from the tick after the first decision to the end
+        assert set(received) == set(range(MAP_EVERY, ticks, MAP_EVERY))  # every map tick after the first decision
     else:
-        assert 0 < len(received) < ticks - 1
+        assert 0 < len(received) < len(range(MAP_EVERY, ticks, MAP_EVERY))
 
 
 @pytest.mark.parametrize("mode, expect", [("driver", "none"), ("probe-always", "every"), ("probe-schedule", "some")])
