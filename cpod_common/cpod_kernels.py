@@ -36,7 +36,6 @@ PARAM_NAMES = ("step_s", "accel", "decel", "comfort_decel", "ego_length", "crash
  P_YIELD_MARGIN, P_NOISE, P_SPEED_BIN) = range(len(PARAM_NAMES))
 
 ACCELERATE, DECELERATE, CONSTANT = 0, 1, 2
-NORMAL = int(Intention.NORMAL)
 AGGRESSIVE = int(Intention.AGGRESSIVE)
 GRID_INV = 2.0  # 1 / cpod_model.GRID
 EGO_EXIT_MARGIN_M = 2.5  # the ego waits for a vehicle until it is this far past the zone's exit [m]
@@ -194,11 +193,8 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
             nxt[i, c + 3] = cur[i, c + 3]
         # rewards, paper §IV-B-5
         crash = False
-        iov_gap = INF
         for j in range(1, k1):
             g = _gap_on(0, j, S1, R, offset, shared, L)
-            if j == iov + 1:
-                iov_gap = g
             if g < P[P_CRASH_MARGIN] or _gap_on(j, 0, S1, R, offset, shared, L) < 0.0:
                 crash = True
         for z in range(nz):
@@ -211,12 +207,9 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
         goal = S1[0] >= goal_s and not crash
         active = a_cpod == 1
         r = P[P_K_SPEED] * V1[0] / P[P_V_MAX] + (P[P_R_ACTION] if a_acc != CONSTANT else 0.0)
-        r += P[P_R_COMM] if active else 0.0
-        if iov >= 0:
-            closing = V1[0] - V1[iov + 1]
-            ttc = iov_gap / max(closing, 1e-3) if closing > 1e-3 else INF
-            r += P[P_R_INTENTION] if (active and I[iov + 1] != NORMAL) else 0.0
-            r += P[P_R_TTC] if (active and ttc < P[P_TTC]) else 0.0
+        # R_comm at every ACTIVE step of the horizon, and only where the sharing is decided (a pinned mode plans
+        # with no CPoD term at all); R_intention and R_TTC are the decision's own (CpodModel.decision_reward)
+        r += P[P_R_COMM] if (active and pin < 0) else 0.0
         if crash:  # a crash costs more the faster the ego goes, so that braking pays even when it is certain
             r = P[P_R_CRASH] * (1.0 + P[P_CRASH_SPEED] * V1[0] / P[P_V_MAX])
         if goal:
@@ -232,10 +225,9 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
 
 
 @compiled
-def _vote_rows(states, todo, vote, gain, m, ego_route, offset, shared, zones, allowed, iov, P):
+def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed, P):
     """For each particle ``i`` with ``todo[i]``: the cautious rollout driver's own ``a_acc`` (before its group's
-    majority) into ``vote[i]``, and what ACTIVE would earn it now, before R_comm, into ``gain[i]``: R_intention
-    if its IOV is not NORMAL, R_TTC if the ego closes on the IOV under the TTC threshold."""
+    majority) into ``vote[i]``."""
     S, V, R, I = _scratch(m + 1)[:4]
     k1 = m + 1
     L, dt = P[P_LEN], P[P_DT]
@@ -264,13 +256,6 @@ def _vote_rows(states, todo, vote, gain, m, ego_route, offset, shared, zones, al
             vote[i] = ACCELERATE
         else:
             vote[i] = CONSTANT
-        gain[i] = 0.0
-        if 0 <= iov < m:
-            k = iov + 1
-            gain[i] = P[P_R_INTENTION] if I[k] != NORMAL else 0.0
-            closing_iov = V[0] - V[k]
-            if closing_iov > 1e-3 and _gap_on(0, k, S, R, offset, shared, L) / closing_iov < P[P_TTC]:
-                gain[i] += P[P_R_TTC]
 
 
 @compiled
@@ -292,20 +277,6 @@ def _majority(vote, groups, weights, alive, num_groups):
     for i in range(len(vote)):
         if alive[i]:
             vote[i] = best[groups[i]]
-
-
-@compiled
-def _with_cpod(vote, gain, groups, weights, alive, num_groups, r_comm):
-    """The rollout driver's CPoD choice, per group: ACTIVE where the group's weighted mean gain beats the cost
-    of the bytes (a myopic choice that depends only on the history, as the acceleration's majority does);
-    folded into ``vote`` as ``3 * a_cpod + a_acc``."""
-    net = np.zeros(num_groups)
-    for i in range(len(vote)):
-        if alive[i]:
-            net[groups[i]] += weights[i] * (gain[i] + r_comm)
-    for i in range(len(vote)):
-        if alive[i] and net[groups[i]] > 0.0:
-            vote[i] += 3
 
 
 @compiled
@@ -355,20 +326,18 @@ def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zon
 
 
 @compiled
-def default_votes(states, groups, weights, pin, m, ego_route, offset, shared, zones, allowed, iov, P):
-    """The rollout driver's action per particle: its group's weighted-majority ``a_acc`` and, with CPoD not
-    pinned (``pin < 0``), its group's CPoD choice (:func:`_with_cpod`); a history-based policy."""
+def default_votes(states, groups, weights, m, ego_route, offset, shared, zones, allowed, P):
+    """The rollout driver's action per particle: its group's weighted-majority ``a_acc``, DEACTIVE (a
+    history-based policy; with CPoD pinned the action is the ``a_acc``, and unpinned ``3 * 0 + a_acc`` is the
+    same number)."""
     n = states.shape[0]
     vote = np.empty(n, dtype=np.int64)
-    gain = np.empty(n)
     alive = np.ones(n, dtype=np.bool_)
-    _vote_rows(states, alive, vote, gain, m, ego_route, offset, shared, zones, allowed, iov, P)
+    _vote_rows(states, alive, vote, m, ego_route, offset, shared, zones, allowed, P)
     num_groups = 0
     for i in range(n):
         num_groups = max(num_groups, groups[i] + 1)
     _majority(vote, groups, weights, alive, num_groups)
-    if pin < 0:
-        _with_cpod(vote, gain, groups, weights, alive, num_groups, P[P_R_COMM])
     return vote
 
 
@@ -444,7 +413,6 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     rep = _twins(states, u)
     follows = rep != np.arange(n)
     vote = np.empty(n, dtype=np.int64)
-    gain = np.empty(n)
     first = np.empty(n, dtype=np.int64)
     obs = np.empty(n, dtype=np.int64)
     reward = np.empty(n)
@@ -454,13 +422,11 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     for t in range(max(horizon, 1)):
         for i in range(n):
             todo[i] = alive[i] and not follows[i]
-        _vote_rows(cur, todo, vote, gain, m, ego_route, offset, shared, zones, allowed, iov, P)
+        _vote_rows(cur, todo, vote, m, ego_route, offset, shared, zones, allowed, P)
         for i in range(n):  # a twin has its representative's state
             if alive[i] and follows[i]:
-                vote[i], gain[i] = vote[rep[i]], gain[rep[i]]
+                vote[i] = vote[rep[i]]
         _majority(vote, groups, weights, alive, num_groups)
-        if pin < 0:
-            _with_cpod(vote, gain, groups, weights, alive, num_groups, P[P_R_COMM])
         if t == 0:
             first[:] = vote
         if horizon == 0:
@@ -518,18 +484,15 @@ def bilinear(xs, ys, table, x, y):
 
 
 @compiled
-def upper_bounds(states, goal_s, iov, P, gamma, s_grid, v_grid, table):
-    """The upper bound of every particle: the ego-alone value table at its ``(s, v)``, plus CPoD's best net
-    reward at every step to the goal (R_intention only while its IOV is not NORMAL)."""
+def upper_bounds(states, goal_s, cpod_best, P, gamma, s_grid, v_grid, table):
+    """The upper bound of every particle: the ego-alone value table at its ``(s, v)``, plus ``cpod_best`` (the
+    best a CPoD step can earn: ``max(0, R_comm)`` where CPoD is decided, else 0) at every step to the goal."""
     n = states.shape[0]
     out = np.empty(n)
-    best = max(0.0, P[P_R_COMM] + P[P_R_TTC])
-    best_not_normal = max(0.0, P[P_R_COMM] + P[P_R_TTC] + P[P_R_INTENTION])
     for i in range(n):
         s = states[i, 0]
         steps = np.ceil(max(goal_s - s, 0.0) / (P[P_V_MAX] * P[P_DT]))
-        cpod = best_not_normal if iov >= 0 and np.int64(states[i, 2 + 4 * iov + 2]) != NORMAL else best
-        out[i] = _bilinear_at(s_grid, v_grid, table, s, states[i, 1]) + cpod * (1.0 - gamma**steps) / (1.0 - gamma)
+        out[i] = _bilinear_at(s_grid, v_grid, table, s, states[i, 1]) + cpod_best * (1.0 - gamma**steps) / (1.0 - gamma)
     return out
 
 def warm_up() -> None:
@@ -543,9 +506,9 @@ def warm_up() -> None:
              0, 100.0, P)
     one = np.zeros(1, dtype=np.int64)
     step_batch(states, one, -1, np.full(1, 0.5), *model)
-    default_votes(states, one, np.ones(1), -1, 1, 0, table, table, zones, model[6], 0, P)
+    default_votes(states, one, np.ones(1), 1, 0, table, table, zones, model[6], P)
     rollouts(states, one, np.ones(1), np.full((2, 1), 0.5), 0.95, -1, *model)
-    upper_bounds(states, 100.0, 0, P, 0.95, np.arange(3.0), np.arange(3.0), np.zeros((3, 3)))
+    upper_bounds(states, 100.0, 0.0, P, 0.95, np.arange(3.0), np.arange(3.0), np.zeros((3, 3)))
     bilinear(np.arange(3.0), np.arange(3.0), np.zeros((3, 3)), np.ones(2), np.ones(2))
 
 

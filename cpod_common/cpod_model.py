@@ -15,8 +15,12 @@ shared conflict zone before it has cleared it. The intention stays constant whil
 Observations are every vehicle's speed, binned, and the ego's; a vehicle that only the IOV sees is observed
 only after an ACTIVE step, which is what ACTIVE buys inside the tree.
 
-Rewards (paper §IV-B-5): R_goal, R_crash, R_action, R_speed = k·v/v_max, R_comm, R_intention, R_TTC; every
-weight is in :class:`CpodConfig`.
+Rewards (paper §IV-B-5): R_goal, R_crash, R_action, R_speed = k·v/v_max at every step; R_comm at every ACTIVE
+step; R_intention and R_TTC once, for the decision being taken now (:meth:`CpodModel.decision_reward`). Every
+weight is in :class:`CpodConfig`; ``docs/rewards.md`` maps each term to the paper's sentence and says why R_intention
+and R_TTC are scored on the current belief, not on the states of the horizon. A model with ``a_cpod`` pinned (the
+cpwo, cpw and rule modes) makes no sharing decision and plans with no CPoD term at all, R_comm included: the
+modes then differ only in what they know.
 """
 
 from __future__ import annotations
@@ -64,9 +68,9 @@ class CpodConfig:
     r_action: float = -0.1  # any a_acc other than CONSTANT
     k_speed: float = 1.0  # R_speed = k v / v_max
     v_max: float = 10.0  # the ego's maximum speed [m/s]
-    r_comm: float = -0.5  # each ACTIVE step
-    r_intention: float = 1.0  # ACTIVE while the IOV's intention is not NORMAL
-    r_ttc: float = 1.0  # ACTIVE while the ego–IOV TTC is under the threshold
+    r_comm: float = -0.5  # each ACTIVE step of the horizon
+    r_intention: float = 1.0  # ACTIVE now, × the current belief that the IOV's intention is not NORMAL
+    r_ttc: float = 1.0  # ACTIVE now, while the ego–IOV TTC is under the threshold
     ttc_threshold_s: float = 4.0
     # obstacle transition, paper Eq. (4)-(6)
     p_yield: float = 0.9  # chance a non-aggressive vehicle decelerates for a priority vehicle
@@ -269,26 +273,48 @@ class CpodModel(BatchPOMDP):
                                   "not from a particle filter over this model")
 
     # ----------------------------------------------------------------- bounds
-    def upper_bound(self, states):
-        """The ego alone (its value table; without one, full speed to the goal), plus CPoD's best net reward at
-        every step to the goal.
+    def decision_reward(self) -> np.ndarray | None:
+        """R_intention and R_TTC (paper §IV-B-5), for the decision being taken now: per root action, what going
+        ACTIVE earns on the current belief. R_intention is paid in the states where the IOV is not NORMAL, so
+        on the belief it is ``r_intention · (1 − b_NORMAL(IOV))``; R_TTC where the ego–IOV TTC, from the
+        states observed now, is under the threshold (weighted over the IOV's candidate routes). Both are the
+        same for every acceleration, so they steer only the sharing decision; deeper in the tree ACTIVE pays
+        R_comm alone. None when CPoD is pinned (no CPoD term) or there is no IOV."""
+        if self.pinned is not None or self.ctx.iov is None:
+            return None
+        c = self.cfg
+        iov = self.ctx.vehicles[self.ctx.iov]
+        now = c.r_intention * (1.0 - float(iov.belief[Intention.NORMAL])) + c.r_ttc * self._ttc_under_threshold(iov)
+        return np.array([now if cpod == ACTIVE else 0.0 for cpod in (DEACTIVE, ACTIVE) for _ in range(3)])
 
-        The CPoD part can pay R_intention only where the particle's IOV is not NORMAL.
-        """
+    def _ttc_under_threshold(self, iov: ModelVehicle) -> float:
+        """The probability, over the IOV's candidate routes, that the ego closes on it now with a TTC under
+        ``ttc_threshold_s`` (the gap as the model measures it: along a shared path, bumper to bumper)."""
+        t, e = self.tables, self.ctx.ego_route
+        closing = self.ctx.ego_v - iov.v
+        if closing <= 1e-3:
+            return 0.0
+        total = sum(iov.route_probs)
+        p = 0.0
+        for r, prob, s in zip(iov.routes, iov.route_probs, iov.s):
+            s_on = s + t.offset[e, r]
+            if s >= t.shared_q[e, r] and s_on > self.ctx.ego_s:
+                gap = s_on - self.ctx.ego_s - self.cfg.ego_length
+                p += prob * (gap / closing < self.cfg.ttc_threshold_s)
+        return p / total if total > 0 else 0.0
+
+    def upper_bound(self, states):
+        """The ego alone (its value table; without one, full speed to the goal), plus the best a CPoD step can
+        earn in the horizon (``max(0, R_comm)``, zero for a cost; none when pinned) at every step to the goal."""
+        c, g = self.cfg, self.discount
+        cpod_best = max(0.0, c.r_comm) if self.pinned is None else 0.0
         table = self.ctx.ego_value
         if table is not None:
-            return kernels.upper_bounds(_c(states), float(self.ctx.goal_s), self._iov, self._params, self.discount,
+            return kernels.upper_bounds(_c(states), float(self.ctx.goal_s), cpod_best, self._params, self.discount,
                                         table.s_grid, table.v_grid, table.value)
-        c, g = self.cfg, self.discount
-        s_e, v_e = states[:, 0], states[:, 1]
-        steps = np.ceil(np.maximum(self.ctx.goal_s - s_e, 0.0) / (c.v_max * c.step_s))
-        cpod_best = np.full(len(states), max(0.0, c.r_comm + c.r_ttc))
-        if self.ctx.iov is not None:
-            not_normal = states[:, EGO_COLS + VEH_COLS * self.ctx.iov + 2] != Intention.NORMAL
-            cpod_best = np.where(not_normal, max(0.0, c.r_comm + c.r_ttc + c.r_intention), cpod_best)
-        cpod_part = cpod_best * (1.0 - g**steps) / (1.0 - g)
+        steps = np.ceil(np.maximum(self.ctx.goal_s - states[:, 0], 0.0) / (c.v_max * c.step_s))
         alone = c.k_speed * (1.0 - g**steps) / (1.0 - g) + c.r_goal * g ** np.maximum(steps - 1, 0)
-        return alone + cpod_part
+        return alone + cpod_best * (1.0 - g**steps) / (1.0 - g)
 
     def tail_value(self, states):
         """Where a rollout is cut off: brake to a stop and wait, DEACTIVE. Valid when the rollout policy has
@@ -298,17 +324,15 @@ class CpodModel(BatchPOMDP):
         return c.r_action * (1.0 - g**steps) / (1.0 - g)
 
     def default_action(self, states, groups, weights):
-        """A cautious driver: brake for what is ahead or for a priority vehicle, else follow the limit.
+        """A cautious driver: brake for what is ahead or for a priority vehicle, else follow the limit, DEACTIVE.
 
         Each particle votes; every group then takes its weighted majority, so the action depends only on the
-        history (a valid lower bound). With CPoD unpinned, a group goes ACTIVE where what ACTIVE earns its
-        particles now (R_intention where the IOV is not NORMAL, R_TTC where the ego closes on it under the
-        threshold) outweighs R_comm, in the weighted mean: the bytes are bought when they pay this step.
-        Pinned, the pin applies and the action is ``a_acc``.
+        history (a valid lower bound). It never buys the map: in the horizon ACTIVE only costs R_comm (the
+        information it brings is what the search itself values). Pinned, the action is the ``a_acc``.
         """
         m, route, _, offset, shared, zones, allowed = self._kernel_model[:7]
-        return kernels.default_votes(_c(states), _c(groups, np.int64), _c(weights), self._pin, m, route, offset,
-                                     shared, zones, allowed, self._iov, self._params)
+        return kernels.default_votes(_c(states), _c(groups, np.int64), _c(weights), m, route, offset, shared, zones,
+                                     allowed, self._params)
 
     def rollout(self, states, groups, weights, random_numbers):
         """:meth:`default_action` rolled out for ``len(random_numbers)`` steps and closed by :meth:`tail_value`,

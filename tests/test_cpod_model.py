@@ -1,5 +1,5 @@
 """The CPoD POMDP on the solver's batch protocol: dependencies only among modelled vehicles, observations
-that ACTIVE buys, crashes, bounds, and pinned CPoD modes."""
+that ACTIVE buys, crashes, bounds, pinned CPoD modes, and CPoD reward terms that cannot be farmed."""
 
 import numpy as np
 import pytest
@@ -94,15 +94,82 @@ def test_upper_bound_is_above_what_the_default_policy_earns(setting):
     assert (value <= ub + 1e-6).all()
 
 
-def test_a_pinned_mode_offers_three_accelerations_and_keeps_its_cpod(setting):
-    m = make_model(setting, [("iov", "minor_to_east", 106.0, 4.5, NORMAL, False)], pinned=ACTIVE)
-    assert m.num_actions == 3
-    assert m.full_action(DECELERATE) == (ACTIVE, DECELERATE)
-    states = m.initial_particles(5, np.random.default_rng(4))
-    r_on = m.step(states, CONSTANT, np.full(5, 0.3)).rewards
-    r_off = make_model(setting, [("iov", "minor_to_east", 106.0, 4.5, NORMAL, False)]).step(
-        states, action_of(DEACTIVE, CONSTANT), np.full(5, 0.3)).rewards
-    np.testing.assert_allclose(r_on - r_off, CpodConfig().r_comm)  # NORMAL IOV, no TTC: only the cost
+def test_a_pinned_mode_offers_three_accelerations_and_plans_with_no_cpod_term(setting):
+    iov = ("iov", "minor_to_east", 100.0, 4.5, (0.7, 0.3, 0.0, 0.0), False)  # likely STOPPING: R_intention's case
+    on = make_model(setting, [iov], pinned=ACTIVE, ego_s=90.0, ego_v=8.0)  # closing fast: R_TTC's case
+    off = make_model(setting, [iov], pinned=DEACTIVE, ego_s=90.0, ego_v=8.0)
+    assert on.num_actions == 3 and on.full_action(DECELERATE) == (ACTIVE, DECELERATE)
+    assert on.decision_reward() is None and off.decision_reward() is None
+    states = on.initial_particles(40, np.random.default_rng(4))
+    u = np.random.default_rng(5).random(40)
+    for acc in (ACCELERATE, DECELERATE, CONSTANT):  # not even R_comm: the same objective as never sharing
+        np.testing.assert_array_equal(on.step(states, acc, u).rewards, off.step(states, acc, u).rewards)
+    np.testing.assert_array_equal(on.upper_bound(states), off.upper_bound(states))
+
+
+def test_in_the_horizon_active_costs_r_comm_alone_in_every_state(setting):
+    """R_intention and R_TTC would pay ACTIVE for being close behind a braking, non-NORMAL IOV; in the horizon
+    ACTIVE instead changes a step's reward by R_comm exactly, whatever the state, so no state of the horizon is
+    worth more for a CPoD reason (and no acceleration is steered by one)."""
+    rng = np.random.default_rng(6)
+    for ego_s, ego_v, iov_v, belief in ((90.0, 8.0, 2.0, (0.7, 0.3, 0.0, 0.0)), (60.0, 5.0, 5.0, NORMAL),
+                                        (95.0, 6.0, 0.0, (1.0, 0.0, 0.0, 0.0))):
+        m = make_model(setting, [("iov", "minor_to_east", 102.0, iov_v, belief, False),
+                                 ("hidden", "main_east", 130.0, 9.5, (0.25, 0.25, 0.25, 0.25), True)],
+                       ego_s=ego_s, ego_v=ego_v)
+        states = m.initial_particles(60, rng)
+        u = rng.random(60)
+        for acc in (ACCELERATE, DECELERATE, CONSTANT):
+            on, off = m.step(states, action_of(ACTIVE, acc), u), m.step(states, action_of(DEACTIVE, acc), u)
+            np.testing.assert_array_equal(on.terminal, off.terminal)
+            live = ~on.terminal | (on.rewards > CpodConfig().r_crash * 0.5)  # a crash's cost replaces the step's
+            np.testing.assert_allclose((on.rewards - off.rewards)[live], CpodConfig().r_comm)
+
+
+def test_the_weights_of_r_intention_and_r_ttc_change_nothing_but_the_decision_taken_now(setting):
+    from dataclasses import replace
+
+    from cpod_common.pomdp.despot import Despot, DespotConfig, tree_signature
+
+    vehicles = [("iov", "minor_to_east", 100.0, 3.0, (0.4, 0.3, 0.3, 0.0), False),
+                ("hidden", "main_east", 130.0, 9.5, (0.25, 0.25, 0.25, 0.25), True)]
+    base = make_model(setting, vehicles, ego_s=88.0, ego_v=6.0, value_table=True)
+    heavy = make_model(setting, vehicles, ego_s=88.0, ego_v=6.0, value_table=True)
+    heavy.cfg = replace(heavy.cfg, r_intention=7.0, r_ttc=5.0)
+    states = base.initial_particles(80, np.random.default_rng(7))
+    u = np.random.default_rng(8).random(80)
+    for a in range(6):
+        np.testing.assert_array_equal(base.step(states, a, u).rewards, heavy.step(states, a, u).rewards)
+    np.testing.assert_array_equal(base.upper_bound(states), heavy.upper_bound(states))
+    groups, w = np.arange(80), np.full(80, 1 / 80)
+    np.testing.assert_array_equal(base.rollout(states, groups, w, np.random.default_rng(9).random((12, 80)))[0],
+                                  heavy.rollout(states, groups, w, np.random.default_rng(9).random((12, 80)))[0])
+    # the decision's own reward: on the current belief, the same for the three accelerations, ACTIVE only
+    now, now_heavy = base.decision_reward(), heavy.decision_reward()
+    assert (now[:3] == 0).all() and (now_heavy[:3] == 0).all()
+    assert len(set(now[3:])) == 1 and len(set(now_heavy[3:])) == 1
+    assert now[3] == pytest.approx(1.0 * (1 - 0.3) + 1.0)  # not NORMAL with 0.7; closing at 3 m/s from ~7.5 m
+    assert now_heavy[3] == pytest.approx(7.0 * 0.7 + 5.0)
+    # and a pinned search is the same tree whatever they weigh
+    pinned = [make_model(setting, vehicles, pinned=ACTIVE, ego_s=88.0, ego_v=6.0, value_table=True) for _ in range(2)]
+    pinned[1].cfg = replace(pinned[1].cfg, r_intention=7.0, r_ttc=5.0)
+    trees = []
+    for m in pinned:
+        solver = Despot(m, DespotConfig(num_scenarios=80, search_depth=20, max_trials=30, seed=3))
+        result = solver.search_particles(m.initial_particles(80, np.random.default_rng(7)))
+        trees.append((result.action, tree_signature(solver.root)))
+    assert trees[0] == trees[1]
+
+
+def test_the_decision_reward_is_scored_on_the_current_belief(setting):
+    sure_normal = make_model(setting, [("iov", "minor_to_east", 110.0, 5.0, NORMAL, False)], ego_s=80.0, ego_v=5.0)
+    assert (sure_normal.decision_reward() == 0).all()  # a NORMAL IOV far ahead, not closing: nothing to gain now
+    unsure = make_model(setting, [("iov", "minor_to_east", 110.0, 5.0, (0.1, 0.2, 0.6, 0.1), False)],
+                        ego_s=80.0, ego_v=5.0)
+    np.testing.assert_allclose(unsure.decision_reward(), [0, 0, 0, 0.4, 0.4, 0.4])
+    closing = make_model(setting, [("iov", "minor_to_east", 100.0, 1.0, NORMAL, False)], ego_s=88.0, ego_v=6.0)
+    np.testing.assert_allclose(closing.decision_reward(), [0, 0, 0, 1.0, 1.0, 1.0])  # 7.5 m at 5 m/s: 1.5 s
+    assert make_model(setting, [("iov", "minor_to_east", 100.0, 1.0, NORMAL, False)], iov=None).decision_reward() is None
 
 
 @pytest.mark.parametrize("twins", [False, True])
@@ -155,22 +222,11 @@ def test_a_decision_runs_the_one_compiled_version_that_warm_up_makes(setting):
         assert len(getattr(kernels, name).signatures) == 1, (name, getattr(kernels, name).signatures)
 
 
-def test_the_rollout_driver_buys_the_map_only_when_it_pays_this_step(setting):
-    """ACTIVE earns R_intention where the IOV is not NORMAL (and R_TTC when closing fast); the rollout driver
-    pays R_comm for it only where its group's weighted mean gain is larger, and never in a pinned mode."""
-    far = dict(ego_s=60.0, ego_v=5.0)
+def test_the_rollout_driver_never_buys_the_map(setting):
+    """In the horizon ACTIVE costs R_comm and earns only what the search makes of what it shows, so the default
+    policy (a lower bound) stays DEACTIVE, even behind a stopping IOV."""
     groups, w = np.zeros(50, dtype=np.int64), np.full(50, 1 / 50)
-    stopping = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, (1.0, 0.0, 0.0, 0.0), False)], **far)
+    stopping = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, (1.0, 0.0, 0.0, 0.0), False)],
+                          ego_s=90.0, ego_v=7.0)
     states = stopping.initial_particles(50, np.random.default_rng(5))
-    assert (stopping.default_action(states, groups, w) >= 3).all()  # 3 * ACTIVE + a_acc
-    normal = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, NORMAL, False)], **far)
-    assert (normal.default_action(normal.initial_particles(50, np.random.default_rng(5)), groups, w) < 3).all()
-    # a group where a third of the particles see a non-NORMAL IOV gains 1/3 < 0.5 = -R_comm: DEACTIVE
-    mixed = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, (1 / 3, 0.0, 2 / 3, 0.0), False)], **far)
-    s = mixed.initial_particles(300, np.random.default_rng(6))
-    share = (s[:, 2 + 2] != 2).mean()
-    votes = mixed.default_action(s, np.zeros(300, dtype=np.int64), np.full(300, 1 / 300))
-    assert abs(share - 1 / 3) < 0.1 and (votes < 3).all()
-    pinned = make_model(setting, [("iov", "minor_to_east", 100.0, 5.0, (1.0, 0.0, 0.0, 0.0), False)], pinned=DEACTIVE,
-                        **far)
-    assert (pinned.default_action(states, groups, w) < 3).all()
+    assert (stopping.default_action(states, groups, w) < 3).all()  # 3 * DEACTIVE + a_acc

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from cpod_common import scenarios
+from cpod_common.cpod_model import ACTIVE, DEACTIVE, CpodModel
 from cpod_common.ego_agent import EgoAgent
+from cpod_common.pomdp.despot import Despot, DespotConfig
 from cpod_common.intention import Intention
 from cpod_common.road_context import RoadContext
 from cpod_common.simulation import Simulation, default_agents
@@ -57,18 +59,18 @@ def tj_runs(t_junction, tj_ctx):
     return {mode: run(t_junction, 0, mode, tj_ctx) for mode in ("cpod", "cpwo")}
 
 
-def test_t_junction_cpod_activates_after_the_iov_slows_and_brakes_earlier_than_cpwo(tj_runs):
+def test_t_junction_cpod_activates_after_the_iov_slows(tj_runs):
     cpod, cpwo = tj_runs["cpod"], tj_runs["cpwo"]
     assert cpod.collisions == [] and cpwo.collisions == []
     decisions = cpod.decisions
     first = next(i for i, d in enumerate(decisions) if d.a_cpod == "ACTIVE")
     normal = [d.beliefs["iov"][Intention.NORMAL] for d in decisions]
     assert first > 0 and decisions[0].a_cpod == "DEACTIVE"
-    assert normal[first] < normal[0]  # ACTIVE came once the IOV's NORMAL belief had dropped
+    # ACTIVE came once the IOV slowed: its NORMAL belief had dropped from where it stood while it drove on
+    assert normal[first] < max(normal[:first]) - 0.1
     # through the IOV's map the hidden vehicle enters the ego's beliefs only once ACTIVE
     assert all("hidden" not in d.beliefs for d in decisions[:first + 1])
     assert any("hidden" in d.beliefs for d in decisions[first + 1:])
-    assert cpod.metrics["boc_m"] > cpwo.metrics["boc_m"]
     assert 0.0 < cpod.metrics["active_share"] < 1.0 and cpod.metrics["v2v_bytes"] > 0
     assert cpwo.metrics["v2v_bytes"] == 0 and all(d.a_cpod == "DEACTIVE" for d in cpwo.decisions)
 
@@ -117,3 +119,46 @@ def test_cpw_is_always_active_and_the_rule_follows_the_iov(t_junction, tj_ctx):
 def test_bad_mode_is_refused(t_junction, tj_ctx):
     with pytest.raises(ValueError, match="unknown mode 'sometimes'"):
         EgoAgent(t_junction, t_junction.draw(0).vehicles["ego"], mode="sometimes", road_context=tj_ctx)
+
+
+class CapturingEgo(EgoAgent):
+    """The ego, keeping every decision's planning context (the extended map and beliefs, as the model sees them)."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.captured = []
+
+    def _context(self, frame, objects, own_ids):
+        ctx = super()._context(frame, objects, own_ids)
+        self.captured.append((frame.tick, ctx))
+        return ctx
+
+
+def pinned_action(ego: EgoAgent, ctx, cpod: int, tick: int):
+    model = CpodModel(ctx, ego.tables, ego.cfg.model, ego.cfg.discount, pinned_cpod=cpod)
+    rng = np.random.default_rng([ego.seed, 2, tick])
+    particles = model.initial_particles(ego.cfg.num_scenarios, rng)
+    result = Despot(model, DespotConfig(num_scenarios=ego.cfg.num_scenarios, search_depth=ego.cfg.search_depth,
+                                        max_trials=ego.cfg.max_trials, max_policy_sim_len=ego.cfg.rollout_depth,
+                                        seed=int(rng.integers(2**31)))).search_particles(particles)
+    return model.full_action(result.action)[1], result.root_value
+
+
+@pytest.mark.parametrize("name", ["t_junction", "single_lane"])
+def test_never_and_always_sharing_plan_the_acceleration_with_one_objective(name, tj_ctx):
+    """Given the same extended map and beliefs (decisions captured from an always-sharing run, so that the IOV's
+    map is in them), pinning ACTIVE or pinning DEACTIVE gives the same a_acc and the same root value: the modes
+    differ only in what they know. (A vehicle that only the IOV sees is observed in the tree only after an
+    ACTIVE step: that is information, so here every vehicle counts as seen.)"""
+    scenario = short(scenarios.load(name), 10.0)
+    trial = scenario.draw(3)
+    agents = default_agents(scenario, trial)
+    ego = agents["ego"] = CapturingEgo(scenario, trial.vehicles["ego"], mode="cpw", seed=3,
+                                       road_context=tj_ctx if name == "t_junction" else None)
+    Simulation(scenario, 3, agents=agents, trial=trial).run()
+    captured = ego.captured[::2]
+    assert len(captured) >= 10 and any(len(ctx.vehicles) >= 2 for _, ctx in captured)
+    for tick, ctx in captured:
+        seen = dataclasses.replace(ctx, vehicles=tuple(dataclasses.replace(v, cooperative_only=False)
+                                                       for v in ctx.vehicles))
+        assert pinned_action(ego, seen, ACTIVE, tick) == pinned_action(ego, seen, DEACTIVE, tick), tick
