@@ -1,7 +1,7 @@
 """``cpod eval``: the CSV, the summary, determinism, pairing across modes, distributed = in-process, bad arguments.
 
-Every eval here runs a small-budget copy of the T-junction (3 DESPOT trials per decision, 20 scenarios, 6 s
-simulated), so a trial takes about a second.
+Every eval here runs a small-budget copy of the T-junction (3 DESPOT trials per decision, 20 scenarios, 9 s
+simulated: the IOV has seen the main-road vehicle and braked for it by then), so a trial takes about a second.
 """
 
 import csv
@@ -23,7 +23,7 @@ MODES = ("cpod", "cpwo", "cpw", "rule")
 pytestmark = pytest.mark.skipif(ego_agent_import_error() is not None, reason="the ego's planner does not import")
 
 
-def small_scenario(folder: Path, max_time_s: float = 6.0) -> Path:
+def small_scenario(folder: Path, max_time_s: float = 9.0) -> Path:
     """The T-junction with a small planner budget and a short run, as a file in ``folder``."""
     text = scenarios.resolve("t_junction").read_text()
     lines = [f"max_time_s = {max_time_s}" if ln.startswith("max_time_s") else ln for ln in text.splitlines()]
@@ -73,6 +73,11 @@ def test_csv_rows_columns_and_order(three_trials):
     assert all(r["v2v_bytes"] == 0 and r["active_share"] == 0.0 for r in by_mode["cpwo"])
     assert all(r["v2v_bytes"] > 0 and r["active_share"] == 1.0 for r in by_mode["cpw"])
     assert b"wall" not in (three_trials / "trials.csv").read_bytes()
+    # the situation audit: the IOV saw the main-road vehicle first, braked for it, and the ego had a lead
+    for r in typed:
+        assert r["obstacle"] == "hidden" and r["end_reason"] == "time_limit"
+        assert 4.0 <= r["iov_first_sight_s"] <= r["iov_brake_onset_s"] < 9.0
+        assert r["info_lead_s"] >= 1.5 and (math.isnan(r["ego_first_sight_s"]) or r["ego_first_sight_s"] > 5.5)
 
 
 def test_summary_statistics(three_trials):

@@ -1,4 +1,5 @@
-"""The road context at the T-junction: learned reference speeds, the cache, route and branch choice, lanes."""
+"""The road context at a T-junction with several speed limits (tests/data/junction_with_limits.toml): learned
+reference speeds, the cache, route and branch choice, lanes."""
 
 import dataclasses
 import logging
@@ -7,7 +8,17 @@ import shutil
 import numpy as np
 import pytest
 
+from pathlib import Path
+
+from cpod_common import scenarios
 from cpod_common.road_context import RoadContext, RoadContextConfig, _cache_key, _demonstrations, demonstrate, fit_gp
+
+JUNCTION = Path(__file__).parent / "data" / "junction_with_limits.toml"
+
+
+@pytest.fixture(scope="session")
+def junction():
+    return scenarios.load(JUNCTION)
 
 
 @pytest.fixture(scope="session")
@@ -16,8 +27,8 @@ def cache_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def road_context(t_junction, cache_dir):
-    return RoadContext.build(t_junction, cache_dir=cache_dir)
+def road_context(junction, cache_dir):
+    return RoadContext.build(junction, cache_dir=cache_dir)
 
 
 def tables(ctx):
@@ -53,16 +64,16 @@ def test_main_road_at_its_limit(road_context):
     assert road_context.v_ref_std("main_east_out", 1.0) > 2.0
 
 
-def test_v_ref_reproduces_a_fresh_normal_driver(t_junction, road_context):
+def test_v_ref_reproduces_a_fresh_normal_driver(junction, road_context):
     cfg = road_context.config
-    for rid, route in t_junction.network.routes.items():
-        s, v = demonstrate(t_junction, route, 3.0, float(route.speed_limit(3.0)), cfg)
+    for rid, route in junction.network.routes.items():
+        s, v = demonstrate(junction, route, 3.0, float(route.speed_limit(3.0)), cfg)
         err = np.abs(road_context.v_ref_route(rid, s) - v)
         assert err.max() < 0.6, (rid, err.max())
 
 
-def test_v_ref_route_is_vectorised_across_lanes(t_junction, road_context):
-    route = t_junction.network.routes["minor_to_east"]
+def test_v_ref_route_is_vectorised_across_lanes(junction, road_context):
+    route = junction.network.routes["minor_to_east"]
     s = np.linspace(-5.0, route.length + 20.0, 400).reshape(20, 20)
     out = road_context.v_ref_route("minor_to_east", s)
     assert out.shape == s.shape and np.all(np.isfinite(out))
@@ -78,8 +89,8 @@ def test_v_ref_route_is_vectorised_across_lanes(t_junction, road_context):
     assert np.all(np.isfinite(std)) and np.all(std >= 0)
 
 
-def test_second_build_loads_the_cache_with_identical_numbers(t_junction, road_context, cache_dir):
-    again = RoadContext.build(t_junction, cache_dir=cache_dir)
+def test_second_build_loads_the_cache_with_identical_numbers(junction, road_context, cache_dir):
+    again = RoadContext.build(junction, cache_dir=cache_dir)
     assert again.from_cache and again.cache_path == road_context.cache_path
     assert again.build_seconds < road_context.build_seconds or road_context.from_cache
     a, b = tables(road_context), tables(again)
@@ -91,36 +102,36 @@ def test_second_build_loads_the_cache_with_identical_numbers(t_junction, road_co
     assert np.array_equal(road_context.v_ref_route("minor_to_east", s), again.v_ref_route("minor_to_east", s))
 
 
-def test_a_corrupt_cache_file_is_rebuilt(t_junction, road_context, tmp_path, caplog):
+def test_a_corrupt_cache_file_is_rebuilt(junction, road_context, tmp_path, caplog):
     path = tmp_path / road_context.cache_path.name
     shutil.copy(road_context.cache_path, path)
     path.write_bytes(b"not an npz file")
     with caplog.at_level(logging.WARNING, logger="cpod_common.road_context"):
-        rebuilt = RoadContext.build(t_junction, cache_dir=tmp_path)
+        rebuilt = RoadContext.build(junction, cache_dir=tmp_path)
     assert not rebuilt.from_cache
     assert any("rebuilding" in r.message for r in caplog.records)
     for k, (s, m, sd) in tables(road_context).items():  # learning is deterministic
         assert np.array_equal(rebuilt.segments[k].mean, m) and np.array_equal(rebuilt.segments[k].std, sd)
-    assert RoadContext.build(t_junction, cache_dir=tmp_path).from_cache  # the rebuilt file is good
+    assert RoadContext.build(junction, cache_dir=tmp_path).from_cache  # the rebuilt file is good
 
 
 def key_for(scenario, cfg):
     return _cache_key(scenario, cfg, _demonstrations(scenario, cfg))
 
 
-def test_the_cache_key_follows_the_demonstrations_and_their_settings(t_junction, road_context):
-    assert key_for(t_junction, RoadContextConfig()) == road_context.key
-    assert key_for(t_junction, RoadContextConfig(demo_seed=1)) != road_context.key
-    assert key_for(t_junction, RoadContextConfig(max_points=100)) != road_context.key
+def test_the_cache_key_follows_the_demonstrations_and_their_settings(junction, road_context):
+    assert key_for(junction, RoadContextConfig()) == road_context.key
+    assert key_for(junction, RoadContextConfig(demo_seed=1)) != road_context.key
+    assert key_for(junction, RoadContextConfig(max_points=100)) != road_context.key
     # σ is applied at query time, not learned
-    assert key_for(t_junction, RoadContextConfig(sigma=2.0)) == road_context.key
+    assert key_for(junction, RoadContextConfig(sigma=2.0)) == road_context.key
     # a change in the driver model changes the demonstrations, and with them the key
-    slower = dataclasses.replace(t_junction, driver=dataclasses.replace(t_junction.driver, speed_gain=0.3))
+    slower = dataclasses.replace(junction, driver=dataclasses.replace(junction.driver, speed_gain=0.3))
     assert key_for(slower, RoadContextConfig()) != road_context.key
 
 
-def test_route_and_branch_probabilities(t_junction, road_context):
-    for lid in t_junction.network.lanes:
+def test_route_and_branch_probabilities(junction, road_context):
+    for lid in junction.network.lanes:
         probs = road_context.route_probabilities(lid)
         assert probs and abs(sum(probs.values()) - 1.0) < 1e-12
         branch = road_context.branch_probabilities(lid)

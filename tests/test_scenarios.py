@@ -33,7 +33,9 @@ def test_both_shipped_scenarios_load_and_are_listed():
         ("connected = true", "connected = 1", "vehicles[0].connected", "expected true or false"),
         ("dt_s = 0.1 ", "dt_s = 0.3 ", "sim", "whole number of ticks"),
         ('ahead_of = "ego"', 'ahead_of = "hidden"', "vehicles[1].start.ahead_of", "not a vehicle listed earlier"),
-        ("uniform = [11.0, 16.0]", "uniform = [16.0, 11.0]", "vehicles[1].start.gap_m", "below the lower bound"),
+        ("uniform = [8.0, 15.0]", "uniform = [15.0, 8.0]", "vehicles[1].start.gap_m", "below the lower bound"),
+        ("bandwidth_kbps = 6000.0", "bandwidth_kbps = 6000.0\nmap_period_s = 0.25", "v2v", "map_period_s (0.25) is not a whole number"),
+        ("goal_margin_m = 20.0 ", "goal_margin_m = 20.0\nresolve_standstill_s = -1 ", "sim.resolve_standstill_s", "out of range"),
         ('id = "ego"', 'id = "e/go"', "vehicles[0].id", "is not an id"),
         ("[v2v]", "[planner.belief]\ntau = 1.0\n\n[v2v]", "planner.belief", "unknown key 'tau'"),
         ("[v2v]", "[planner]\nmax_trials = \"many\"\n\n[v2v]", "planner.max_trials", "expected a number"),
@@ -61,7 +63,7 @@ def test_a_seed_selects_one_trial(t_junction):
     assert a == b
     assert a != c
     gaps = [t_junction.draw(s).vehicles["iov"].s - t_junction.draw(s).vehicles["ego"].s - 4.5 for s in range(50)]
-    assert 11.0 <= min(gaps) and max(gaps) <= 16.0 and np.std(gaps) > 0.5
+    assert 8.0 <= min(gaps) and max(gaps) <= 15.0 and np.std(gaps) > 0.5
 
 
 def test_the_single_lane_front_vehicle_stops_mid_run(single_lane):
@@ -69,3 +71,24 @@ def test_the_single_lane_front_vehicle_stops_mid_run(single_lane):
     assert front.intention_at(0.0).name == "NORMAL"
     assert 4.0 <= front.switch_time <= 7.0
     assert front.intention_at(front.switch_time + 0.1).name == "STOPPING"
+
+
+def test_the_lossy_t_junction_is_the_t_junction_but_for_its_link(t_junction):
+    lossy = scenarios.load("t_junction_lossy")
+    assert (lossy.link.loss, lossy.link.delay_ms) == (0.3, 200.0)
+    assert (lossy.sim, lossy.sensor, lossy.vehicles, lossy.driver, lossy.planner) == (
+        t_junction.sim, t_junction.sensor, t_junction.vehicles, t_junction.driver, t_junction.planner)
+    assert sorted(lossy.network.lanes) == sorted(t_junction.network.lanes)
+    for lid, lane in t_junction.network.lanes.items():
+        assert np.array_equal(lossy.network.lanes[lid].line.points, lane.line.points)
+    assert [b.polygon.tolist() for b in lossy.network.buildings] == [b.polygon.tolist() for b in t_junction.network.buildings]
+
+
+def test_maps_go_out_at_the_decision_rate_unless_the_file_says_otherwise(tmp_path, t_junction):
+    assert t_junction.link.map_period_s == t_junction.sim.decision_period and t_junction.map_every == 5
+    faster = load_text(tmp_path, GOOD.replace("bandwidth_kbps = 6000.0", "bandwidth_kbps = 6000.0\nmap_period_s = 0.1"))
+    assert faster.map_every == 1
+
+
+def test_only_the_single_lane_ends_when_resolved(t_junction, single_lane):
+    assert single_lane.sim.resolve_standstill == 3.0 and t_junction.sim.resolve_standstill is None

@@ -1,4 +1,4 @@
-"""The world's sensing at the T-junction's start, and cooperative perception's map merging on it."""
+"""The world's sensing at the T-junction, and cooperative perception's map merging on it."""
 
 import numpy as np
 import pytest
@@ -16,29 +16,36 @@ def start_frames(scenario, seed):
     return world, world.sensor_frames()
 
 
-def test_hidden_vehicle_is_absent_from_ego_map_but_in_the_iovs(t_junction):
-    hits = 0
+def test_at_the_start_nobody_sees_the_hidden_vehicle(t_junction):
     for seed in SEEDS:
         _, frames = start_frames(t_junction, seed)
         ego_ids = {o.id for o in frames["ego"].map.objects}
         iov_ids = {o.id for o in frames["iov"].map.objects}
         assert "iov" in ego_ids  # the leader itself is in view
-        hits += "hidden" not in ego_ids and "hidden" in iov_ids
-    # a few drawn situations put the hidden vehicle beyond the IOV's range or already past the corner
-    assert hits >= 0.85 * len(SEEDS), hits
+        assert "hidden" not in ego_ids and "hidden" not in iov_ids, seed  # the corner building hides the main road
+
+
+def first_iov_sight(scenario, seed):
+    """The world and frames of the first tick at which the IOV sees the hidden vehicle (every agent a driver)."""
+    sim = Simulation(scenario, seed)
+    while not sim.done():
+        frames = sim.world.sensor_frames()
+        if "hidden" in {o.id for o in frames["iov"].map.objects}:
+            return sim.world, frames
+        sim.step()
+    raise AssertionError(f"seed {seed}: the IOV never saw the hidden vehicle")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_merged_map_places_the_hidden_vehicle_at_its_true_position(t_junction, seed):
-    world, frames = start_frames(t_junction, seed)
+    world, frames = first_iov_sight(t_junction, seed)
     ego_map, iov_map = frames["ego"].map, frames["iov"].map
-    if "hidden" in {o.id for o in ego_map.objects} or "hidden" not in {o.id for o in iov_map.objects}:
-        pytest.skip("this draw does not hide the vehicle")
+    assert "hidden" not in {o.id for o in ego_map.objects}  # the IOV sees it first
     merged = merge_maps(ego_map, [iov_map])
     obj = next(o for o in merged.objects if o.id == "hidden")
     x, y, _ = otimes([[obj.x, obj.y, obj.heading]], Pose2(*ego_map.ref_pose))[0]
     truth = world.states["hidden"]
-    # sensor noise (0.2 m) plus both vehicles' localisation noise, through a 45 m lever arm of heading error
+    # sensor noise (0.2 m) plus both vehicles' localisation noise, through a 40-60 m lever arm of heading error
     assert np.hypot(x - truth.x, y - truth.y) < 2.5
     assert abs(obj.speed - truth.speed) < 1.0
 
