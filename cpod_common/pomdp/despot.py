@@ -186,6 +186,7 @@ class Despot:
         self._vnodes = 0
         self._qnodes = 0
         self._decision_reward: np.ndarray | None = None  # per root action, see BatchPOMDP.decision_reward
+        self._root_groups: list[list[int]] | None = None  # see BatchPOMDP.root_action_groups
 
     # ------------------------------------------------------------------ search
     def search(self, belief: ParticleBelief) -> SearchResult:
@@ -211,6 +212,8 @@ class Despot:
         self._vnodes, self._qnodes = 1, 0
         bonus = self.model.decision_reward()
         self._decision_reward = None if bonus is None else np.asarray(bonus, dtype=np.float64)
+        groups = self.model.root_action_groups()
+        self._root_groups = None if groups is None else [list(g) for g in groups]
         root = VNode(states, np.arange(k, dtype=np.int64), 0, float(weights.sum()), None, None)
         self._init_children([root], states, root.sid, [k], 0)
         self.root = root
@@ -232,7 +235,7 @@ class Despot:
             if root.upper - root.lower <= 1e-6:  # root gap closed
                 break
             t0 = time.perf_counter()
-            self._backup(self._trial(root))  # Alg. 1, lines 3-6
+            self._backup(self._trial(root, trials))  # Alg. 1, lines 3-6
             trial_time += time.perf_counter() - t0
             trials += 1
 
@@ -245,8 +248,9 @@ class Despot:
         )
 
     # ------------------------------------------------------------------ trials
-    def _trial(self, root: VNode) -> VNode:
-        """Explore one path (JAIR 2017 Alg. 1, procedure EXPLORE); returns the last node."""
+    def _trial(self, root: VNode, number: int = 0) -> VNode:
+        """Explore one path (JAIR 2017 Alg. 1, procedure EXPLORE); returns the last node. With the model's
+        root action groups, trial ``number`` starts in group ``number % len(groups)``."""
         depth_limit = self.config.search_depth
         xi = self.config.xi
         regularised = self.config.pruning_constant > 0
@@ -258,9 +262,11 @@ class Despot:
                 break
             if cur.children is None:
                 self._expand(cur)
-            if cur is root and self._decision_reward is not None:
-                bonus = self._decision_reward  # a* = argmax_a U(b0, a) + R_now(a)
-                qstar = max(cur.children, key=lambda q: q.upper + bonus[q.action])
+            if cur is root and (self._decision_reward is not None or self._root_groups is not None):
+                bonus = self._decision_reward  # a* = argmax_a U(b0, a) + R_now(a), within this trial's group
+                first = cur.children if self._root_groups is None else [
+                    cur.children[a] for a in self._root_groups[number % len(self._root_groups)]]
+                qstar = max(first, key=lambda q: q.upper + (0.0 if bonus is None else bonus[q.action]))
             else:
                 qstar = max(cur.children, key=_upper_of)  # a* = argmax_a U(b, a); first on ties
             root_gap = root.upper - root.lower

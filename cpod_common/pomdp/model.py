@@ -162,6 +162,17 @@ class BatchPOMDP(ABC):
         """
         return None
 
+    def root_action_groups(self) -> list[list[int]] | None:
+        """Optional: groups of root actions that the trials take turns to start in, or ``None`` (every trial
+        starts at the action with the largest upper bound).
+
+        DESPOT explores where the upper bound is largest. An action whose worth lies only in what it lets the
+        agent observe (buying a sensor's data, say) has the upper bound of the others less its price, so under a
+        small trial budget its subtree is never explored and its value never found. Taking turns between such
+        groups gives each its share of the trials; the action is still chosen by the lower bounds.
+        """
+        return None
+
     def rollout(self, states: np.ndarray, groups: np.ndarray, weights: np.ndarray,
                 random_numbers: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Optional: all default-policy rollouts in one call, or ``None`` (the default) for the solver's own.
