@@ -1,6 +1,7 @@
 """Benchmark: the CPoD planner's time per decision, and decision quality against its wall budget.
 
     python -m benchmarks.planner                       # timing at the default K, D and trial budget
+    python -m benchmarks.planner --occlusion paper,hypotheses   # ... for each model of what the ego cannot see
     python -m benchmarks.planner --sweep --trials 20   # wall budgets 0.05 … 0.4 s and the default trial budget
 
 Timing runs whole in-process trials (fixed seeds) and records every decision's planning time. The sweep
@@ -19,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from cpod_common import scenarios
-from cpod_common.ego_agent import EgoAgent, PlannerConfig
+from cpod_common.ego_agent import OCCLUSION, EgoAgent, PlannerConfig
 from cpod_common.evaluation import mean_ci
 from cpod_common.road_context import RoadContext
 from cpod_common.simulation import Simulation, default_agents
@@ -38,14 +39,20 @@ def run_trial(name: str, seed: int, planner: PlannerConfig | None, mode: str = "
     return result.metrics, [d.planner.time_s for d in result.decisions], [d.planner.trials for d in result.decisions]
 
 
-def timing(names, seeds, jobs):
+def timing(names, seeds, jobs, occlusions=(None,)):
+    """Every decision's planning time over whole trials; per ``[planner] occlusion`` given (None: the
+    scenario's own)."""
     for name in names:
-        with ProcessPoolExecutor(jobs) as pool:
-            out = list(pool.map(run_trial, [name] * len(seeds), seeds, [None] * len(seeds)))
-        times = np.concatenate([t for _, t, _ in out]) * 1e3
-        cfg = PlannerConfig.from_table(scenarios.load(name).planner)
-        print(f"{name:12s} K={cfg.num_scenarios} D={cfg.search_depth} trials={cfg.max_trials}: "
-              f"{len(times)} decisions, p50 {np.percentile(times, 50):6.1f} ms, p95 {np.percentile(times, 95):6.1f} ms")
+        for occlusion in occlusions:
+            cfg = PlannerConfig.from_table(scenarios.load(name).planner)
+            if occlusion is not None:
+                cfg = dataclasses.replace(cfg, occlusion=occlusion)
+            with ProcessPoolExecutor(jobs) as pool:
+                out = list(pool.map(run_trial, [name] * len(seeds), seeds, [cfg] * len(seeds)))
+            times = np.concatenate([t for _, t, _ in out]) * 1e3
+            print(f"{name:12s} occlusion={cfg.occlusion:10s} K={cfg.num_scenarios} D={cfg.search_depth} "
+                  f"trials={cfg.max_trials}: {len(times)} decisions, p50 {np.percentile(times, 50):6.1f} ms, "
+                  f"p95 {np.percentile(times, 95):6.1f} ms", flush=True)
 
 
 def sweep(names, trials, jobs, budgets=BUDGETS, trial_budgets=()):
@@ -90,6 +97,8 @@ def main(argv=None):
     p.add_argument("--budgets", default=",".join(map(str, BUDGETS)), help="wall budgets of the sweep [s]")
     p.add_argument("--trial-budgets", default="", help="trial budgets of the sweep (default: the scenario's)")
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--occlusion", default="", help="planner occlusion models to time, comma-separated "
+                                                   "(paper, hypotheses; default: the scenario's)")
     a = p.parse_args(argv)
     if a.seeds < 1 or a.trials < 1 or a.jobs < 1:
         p.error("--seeds, --trials and --jobs must be positive")
@@ -101,8 +110,12 @@ def main(argv=None):
     if not budgets or min(budgets) <= 0 or any(n < 1 for n in trial_budgets):
         p.error("--budgets and --trial-budgets must be positive")
     names = a.scenarios.split(",")
+    occlusions = tuple(a.occlusion.split(",")) if a.occlusion else (None,)
+    for o in occlusions:
+        if o is not None and o not in OCCLUSION:
+            p.error(f"--occlusion: {o!r} is not one of {', '.join(OCCLUSION)}")
     t0 = time.perf_counter()
-    timing(names, list(range(a.seeds)), a.jobs)
+    timing(names, list(range(a.seeds)), a.jobs, occlusions)
     if a.sweep:
         sweep(names, a.trials, a.jobs, budgets, trial_budgets)
     print(f"wall {time.perf_counter() - t0:.0f} s")

@@ -222,6 +222,11 @@ class BeliefTracker:
         track = self._tracks.get(vehicle_id)
         return track.fix if track is not None else None
 
+    def last_speed(self, vehicle_id: str) -> float | None:
+        """The speed observed when the vehicle was last seen [m/s], or None."""
+        track = self._tracks.get(vehicle_id)
+        return track.last_speed if track is not None else None
+
     def unseen_updates(self, vehicle_id: str) -> int | None:
         """Consecutive updates since the vehicle was last seen (None if never tracked)."""
         track = self._tracks.get(vehicle_id)

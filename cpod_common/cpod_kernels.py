@@ -88,11 +88,44 @@ def _gap_on(i, k, S, R, offset, shared, L):
 
 
 @inlined
-def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin):
+def _sight_of(o, k, G, S, R, k1, sight, sight_inv):
+    """:func:`_sees` with ``G[b]``, the gaps from ``o`` to every vehicle along its path, already known."""
+    n = sight.shape[1]
+    i, j = np.int64(S[o] * sight_inv), np.int64(S[k] * sight_inv)
+    if i < 0 or j < 0 or i >= n or j >= n or sight[R[o], i, R[k], j] == 0:
+        return False
+    g = G[k]
+    if g < INF:
+        for b in range(k1):
+            if b != o and b != k and G[b] < g:
+                return False
+    return True
+
+
+@inlined
+def _sees(o, k, S, R, k1, offset, shared, L, sight, sight_inv):
+    """Does joint vehicle ``o`` see ``k``: a clear sight line in the table (buildings, range, field of view),
+    and no other vehicle between them on ``o``'s path (the IOV hides the road right ahead of it)? A vehicle
+    off the table (an absent hypothesis, parked far away) is never seen."""
+    n = sight.shape[1]
+    i, j = np.int64(S[o] * sight_inv), np.int64(S[k] * sight_inv)
+    if i < 0 or j < 0 or i >= n or j >= n or sight[R[o], i, R[k], j] == 0:
+        return False
+    g = _gap_on(o, k, S, R, offset, shared, L)
+    if g < INF:
+        for b in range(k1):
+            if b != o and b != k and _gap_on(o, b, S, R, offset, shared, L) < g:
+                return False
+    return True
+
+
+@inlined
+def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin, offset, shared, sight, sight_inv):
     """Where joint vehicle ``i`` must stop to give way (inf when its way is clear): before each zone where it
     must yield, if it has not passed that stop point and some vehicle on the other route is within
     ``exit_margin`` [m] past the zone's exit or approaching it, and would reach it before ``i`` (accelerating
-    at ``accel``) has cleared it, plus ``yield_margin`` [s]."""
+    at ``accel``) has cleared it, plus ``yield_margin`` [s]. With a sight table, only a vehicle that ``i`` sees
+    counts: a driver gives way to what it sees (the IOV to the main-road vehicle once past the corner)."""
     stop = INF
     for z in range(zones.shape[0]):
         if zones[z, 6] == 0.0 or R[i] != np.int64(zones[z, 0]):
@@ -104,7 +137,8 @@ def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin):
         q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
         for k in range(len(S)):
             if R[k] == q and S[k] < exit_q + exit_margin and enter_q - S[k] < APPROACH_M:
-                if max(enter_q - S[k], 0.0) / max(V[k], 0.5) < t_clear + yield_margin:
+                if max(enter_q - S[k], 0.0) / max(V[k], 0.5) < t_clear + yield_margin and (
+                        sight_inv == 0.0 or _sees(i, k, S, R, len(S), offset, shared, L, sight, sight_inv)):
                     stop = min(stop, stop_z)
                     break
     return stop
@@ -138,7 +172,7 @@ def _scratch(k1):
 
 @compiled
 def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop,
-               iov, goal_s, P, reward, obs, terminal):
+               sight, sight_inv, iov, goal_s, P, reward, obs, terminal):
     """Step each particle ``i`` with ``todo[i]`` under its action ``act[i]`` (``3 * a_cpod + a_acc``, or ``a_acc``
     with ``a_cpod`` pinned to ``pin`` >= 0): writes ``nxt[i]``, ``reward[i]``, ``obs[i]`` and ``terminal[i]``.
 
@@ -147,6 +181,7 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
     """
     S, V, R, I, A, S1, V1 = _scratch(m + 1)
     k1 = m + 1
+    G0, GI = np.full(k1, INF), np.full(k1, INF)  # gaps after the step from the ego, and from the IOV
     dt, L = P[P_DT], P[P_LEN]
     g_max = v_ref.shape[1] - 1
     nz = zones.shape[0]
@@ -169,7 +204,8 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
                         best, lead = g, k
             a = min(a, _idm(V[j], best, V[lead], P))
             if I[j] != AGGRESSIVE and _uniform(ui, j) < P[P_P_YIELD]:
-                stop = _give_way_stop(j, S, V, R, zones, L, P[P_MAX_ACCEL], 0.5 * L, P[P_YIELD_MARGIN])
+                stop = _give_way_stop(j, S, V, R, zones, L, P[P_MAX_ACCEL], 0.5 * L, P[P_YIELD_MARGIN], offset, shared,
+                                      sight, sight_inv)
                 if stop < INF:
                     a = min(a, _idm(V[j], stop - S[j], 0.0, P))
             a += (2.0 * _uniform(ui, m + j) - 1.0) * P[P_NOISE]
@@ -195,6 +231,7 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
         crash = False
         for j in range(1, k1):
             g = _gap_on(0, j, S1, R, offset, shared, L)
+            G0[j] = g
             if g < P[P_CRASH_MARGIN] or _gap_on(j, 0, S1, R, offset, shared, L) < 0.0:
                 crash = True
         for z in range(nz):
@@ -214,18 +251,30 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
             r = P[P_R_CRASH] * (1.0 + P[P_CRASH_SPEED] * V1[0] / P[P_V_MAX])
         if goal:
             r += P[P_R_GOAL]
-        # binned speeds; cooperative-only vehicles are seen only after an ACTIVE step
+        # binned speeds of what is seen: with a sight table (occlusion "hypotheses"), what the ego sees from
+        # where it is now and, after an ACTIVE step, what the IOV sees (its map, with its own pose); else (the
+        # paper's) every vehicle, but those only the IOV's map holds, which only an ACTIVE step shows
         key = np.int64(0)
+        iov_looks = sight_inv > 0.0 and active and iov >= 0
+        if iov_looks:
+            for b in range(k1):
+                GI[b] = _gap_on(iov + 1, b, S1, R, offset, shared, L) if b != iov + 1 else INF
         for j in range(min(k1, MAX_OBS_SLOTS)):
             b = np.int64(min(V1[j] * (1.0 / P[P_SPEED_BIN]), 62.0))
-            if j > 0 and coop[j - 1] and not active:
-                b = 63
+            if j > 0:
+                if sight_inv > 0.0:
+                    seen = _sight_of(0, j, G0, S1, R, k1, sight, sight_inv) or (
+                        iov_looks and (j == iov + 1 or _sight_of(iov + 1, j, GI, S1, R, k1, sight, sight_inv)))
+                else:
+                    seen = not (coop[j - 1] and not active)
+                if not seen:
+                    b = 63
             key = key * 64 + b
         reward[i], obs[i], terminal[i] = r, key * 2 + (1 if active else 0), crash or goal
 
 
 @compiled
-def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed, P):
+def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P):
     """For each particle ``i`` with ``todo[i]``: the cautious rollout driver's own ``a_acc`` (before its group's
     majority) into ``vote[i]``."""
     S, V, R, I = _scratch(m + 1)[:4]
@@ -249,7 +298,10 @@ def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed,
         ttc = g0 / max(closing, 1e-3) if closing > 1e-3 else INF
         brake_dist = v0 * v0 / (2.0 * abs(P[P_DECEL]))
         # where the ego must stop to give way at its next conflict zone (it plans to clear it at its own accel)
-        ego_stop = _give_way_stop(0, S, V, R, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M, P[P_YIELD_MARGIN])
+        # the ego's own give-way counts every vehicle of the particle, seen or not: its vote is the particle's, and
+        # the group's majority (what the history tells) decides, so it brakes for what the IOV's map has shown
+        ego_stop = _give_way_stop(0, S, V, R, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M, P[P_YIELD_MARGIN], offset, shared,
+                                  sight, 0.0)
         if g0 < desired or ttc < 3.0 or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
             vote[i] = DECELERATE
         elif v0 < _allowed_at(allowed, S[0]) - 0.5 and g0 > 1.5 * desired + 5.0:
@@ -311,8 +363,8 @@ def _split_groups(groups, obs, alive):
 
 
 @compiled
-def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop, iov,
-               goal_s, P):
+def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop, sight,
+               sight_inv, iov, goal_s, P):
     """Step every particle under its own action (``3 * a_cpod + a_acc``, or ``a_acc`` with ``a_cpod`` pinned to
     ``pin`` >= 0); returns ``(next_states, rewards, obs_keys, terminal)``."""
     n = states.shape[0]
@@ -321,19 +373,19 @@ def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zon
     obs = np.empty(n, dtype=np.int64)
     terminal = np.empty(n, dtype=np.bool_)
     _step_rows(states, nxt, np.ones(n, dtype=np.bool_), actions, pin, u, m, ego_route, v_ref, offset, shared, zones,
-               allowed, speed_factor, coop, iov, goal_s, P, reward, obs, terminal)
+               allowed, speed_factor, coop, sight, sight_inv, iov, goal_s, P, reward, obs, terminal)
     return nxt, reward, obs, terminal
 
 
 @compiled
-def default_votes(states, groups, weights, m, ego_route, offset, shared, zones, allowed, P):
+def default_votes(states, groups, weights, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P):
     """The rollout driver's action per particle: its group's weighted-majority ``a_acc``, DEACTIVE (a
     history-based policy; with CPoD pinned the action is the ``a_acc``, and unpinned ``3 * 0 + a_acc`` is the
     same number)."""
     n = states.shape[0]
     vote = np.empty(n, dtype=np.int64)
     alive = np.ones(n, dtype=np.bool_)
-    _vote_rows(states, alive, vote, m, ego_route, offset, shared, zones, allowed, P)
+    _vote_rows(states, alive, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P)
     num_groups = 0
     for i in range(n):
         num_groups = max(num_groups, groups[i] + 1)
@@ -391,7 +443,7 @@ def _twins(states, u):
 
 @compiled
 def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset, shared, zones, allowed,
-             speed_factor, coop, iov, goal_s, P):
+             speed_factor, coop, sight, sight_inv, iov, goal_s, P):
     """The default policy's rollouts of every particle for ``len(u)`` steps (``u``: ``(T, N)`` stream numbers),
     closed by the brake-and-wait tail value; returns ``(discounted values, first actions)`` per particle.
 
@@ -422,7 +474,7 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     for t in range(max(horizon, 1)):
         for i in range(n):
             todo[i] = alive[i] and not follows[i]
-        _vote_rows(cur, todo, vote, m, ego_route, offset, shared, zones, allowed, P)
+        _vote_rows(cur, todo, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P)
         for i in range(n):  # a twin has its representative's state
             if alive[i] and follows[i]:
                 vote[i] = vote[rep[i]]
@@ -436,7 +488,7 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
                 follows[i] = False  # a different action: from here on it steps on its own
             todo[i] = alive[i] and not follows[i]
         _step_rows(cur, nxt, todo, vote, pin, u[t], m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor,
-                   coop, iov, goal_s, P, reward, obs, ends)
+                   coop, sight, sight_inv, iov, goal_s, P, reward, obs, ends)
         any_alive = False
         for i in range(n):
             if not alive[i]:
@@ -503,10 +555,10 @@ def warm_up() -> None:
     table = np.zeros((1, 4))
     zones = np.array([[0.0, 0.0, 20.0, 25.0, 20.0, 25.0, 1.0]])
     model = (1, 0, np.full((1, 4), 5.0), table, table, zones, np.full(4, 10.0), np.ones(4), np.zeros(1, dtype=np.bool_),
-             0, 100.0, P)
+             np.ones((1, 4, 1, 4), dtype=np.uint8), 0.0, 0, 100.0, P)
     one = np.zeros(1, dtype=np.int64)
     step_batch(states, one, -1, np.full(1, 0.5), *model)
-    default_votes(states, one, np.ones(1), 1, 0, table, table, zones, model[6], P)
+    default_votes(states, one, np.ones(1), 1, 0, table, table, zones, model[6], model[9], model[10], P)
     rollouts(states, one, np.ones(1), np.full((2, 1), 0.5), 0.95, -1, *model)
     upper_bounds(states, 100.0, 0.0, P, 0.95, np.arange(3.0), np.arange(3.0), np.zeros((3, 3)))
     bilinear(np.arange(3.0), np.arange(3.0), np.zeros((3, 3)), np.ones(2), np.ones(2))

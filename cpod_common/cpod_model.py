@@ -41,6 +41,7 @@ NUM_ACTIONS = 6
 EGO_COLS = 2  # s, v
 VEH_COLS = 4  # s, v, intention, route index
 GRID = 0.5  # spacing of the route tables [m]
+ABSENT_S = 1.0e6  # where a particle parks a hypothesised vehicle that is not there: beyond every route [m]
 
 
 def action_of(cpod: int, acc: int) -> int:
@@ -147,7 +148,7 @@ class RouteTables:
 
 @dataclass(frozen=True)
 class ModelVehicle:
-    """One vehicle of the extended map as the planner sees it."""
+    """One vehicle of the extended map as the planner sees it; or, with ``samples``, one it does not see now."""
 
     id: str
     routes: tuple[int, ...]  # candidate route indices into RouteTables.route_ids
@@ -156,6 +157,10 @@ class ModelVehicle:
     v: float  # observed speed [m/s]
     belief: tuple[float, float, float, float]  # over Intention
     cooperative_only: bool  # seen only through the IOV's map
+    # a vehicle the ego does not see now (tracked before, or a hypothesis of unseen traffic,
+    # cpod_common.occluded_vehicles): draws of (route index, s [m], v [m/s], intention) that the particles pick
+    # from instead of the fields above; s = ABSENT_S where a draw holds no vehicle
+    samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -211,6 +216,10 @@ class PlanningContext:
     vehicles: tuple[ModelVehicle, ...]
     iov: int | None  # index into vehicles
     ego_value: EgoValueTable | None = None  # tightens the upper bound; None falls back to full speed
+    # occlusion "hypotheses": who sees what from where (RouteVisibility, over the same sorted route ids); the
+    # tree then observes a vehicle when the ego sees it, or the IOV does after an ACTIVE step. None: the paper's
+    # observation (every vehicle of the extended map; those only the IOV's map holds after ACTIVE steps)
+    sight: object | None = None
 
 
 class CpodModel(BatchPOMDP):
@@ -235,9 +244,14 @@ class CpodModel(BatchPOMDP):
         self._iov = -1 if ctx.iov is None else int(ctx.iov)
         self._params = np.array([getattr(self.cfg, name) for name in kernels.PARAM_NAMES], dtype=np.float64)
         self._pin = -1 if pinned_cpod is None else int(pinned_cpod)
+        if ctx.sight is not None:
+            assert tuple(ctx.sight.route_ids) == tuple(tables.route_ids), "sight and route tables disagree on routes"
+            sight, sight_inv = _c(ctx.sight.table, np.uint8), 1.0 / ctx.sight.step
+        else:
+            sight, sight_inv = _NO_SIGHT, 0.0
         self._kernel_model = (self.m, int(ctx.ego_route), _c(tables.v_ref), _c(tables.offset), _c(tables.shared_q),
                               self._zone_rows, _c(ctx.ego_v_allowed), _c(SPEED_FACTOR), _c(self.coop, np.bool_),
-                              self._iov, float(ctx.goal_s), self._params)
+                              sight, sight_inv, self._iov, float(ctx.goal_s), self._params)
 
     # ----------------------------------------------------------------- layout
     def initial_particles(self, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -247,6 +261,11 @@ class CpodModel(BatchPOMDP):
         states[:, 1] = self.ctx.ego_v
         for i, veh in enumerate(self.ctx.vehicles):
             col = EGO_COLS + VEH_COLS * i
+            if veh.samples is not None:  # an unseen vehicle: its particles pick from its draws
+                pick = rng.integers(len(veh.samples[0]), size=k)
+                route, s, v, intention = (np.asarray(a)[pick] for a in veh.samples)
+                states[:, col], states[:, col + 1], states[:, col + 2], states[:, col + 3] = s, v, intention, route
+                continue
             choice = rng.choice(len(veh.routes), size=k, p=np.array(veh.route_probs) / sum(veh.route_probs))
             states[:, col] = np.array(veh.s)[choice]
             states[:, col + 1] = veh.v
@@ -279,13 +298,23 @@ class CpodModel(BatchPOMDP):
         on the belief it is ``r_intention · (1 − b_NORMAL(IOV))``; R_TTC where the ego–IOV TTC, from the
         states observed now, is under the threshold (weighted over the IOV's candidate routes). Both are the
         same for every acceleration, so they steer only the sharing decision; deeper in the tree ACTIVE pays
-        R_comm alone. None when CPoD is pinned (no CPoD term) or there is no IOV."""
-        if self.pinned is not None or self.ctx.iov is None:
+        R_comm alone. None when CPoD is pinned (no CPoD term) or there is no IOV, and with the occluded-traffic
+        observation (``ctx.sight``): there the search values ACTIVE by what the IOV's map shows it, which is what
+        the paper's two terms stand in for, and R_comm is its price."""
+        if self.pinned is not None or self.ctx.iov is None or self.ctx.sight is not None:
             return None
         c = self.cfg
         iov = self.ctx.vehicles[self.ctx.iov]
         now = c.r_intention * (1.0 - float(iov.belief[Intention.NORMAL])) + c.r_ttc * self._ttc_under_threshold(iov)
         return np.array([now if cpod == ACTIVE else 0.0 for cpod in (DEACTIVE, ACTIVE) for _ in range(3)])
+
+    def root_action_groups(self) -> list[list[int]] | None:
+        """With the occluded-traffic observation, the trials take turns between the DEACTIVE and the ACTIVE
+        actions at the root: what ACTIVE is worth shows only in the subtree below it (what the IOV's map lets
+        the ego do next), and its upper bound is the DEACTIVE one's less R_comm, so it would never be searched."""
+        if self.pinned is not None or self.ctx.sight is None:
+            return None
+        return [[action_of(DEACTIVE, a) for a in range(3)], [action_of(ACTIVE, a) for a in range(3)]]
 
     def _ttc_under_threshold(self, iov: ModelVehicle) -> float:
         """The probability, over the IOV's candidate routes, that the ego closes on it now with a TTC under
@@ -330,9 +359,9 @@ class CpodModel(BatchPOMDP):
         history (a valid lower bound). It never buys the map: in the horizon ACTIVE only costs R_comm (the
         information it brings is what the search itself values). Pinned, the action is the ``a_acc``.
         """
-        m, route, _, offset, shared, zones, allowed = self._kernel_model[:7]
+        m, route, _, offset, shared, zones, allowed, _, _, sight, sight_inv = self._kernel_model[:11]
         return kernels.default_votes(_c(states), _c(groups, np.int64), _c(weights), m, route, offset, shared, zones,
-                                     allowed, self._params)
+                                     allowed, sight, sight_inv, self._params)
 
     def rollout(self, states, groups, weights, random_numbers):
         """:meth:`default_action` rolled out for ``len(random_numbers)`` steps and closed by :meth:`tail_value`,
@@ -347,6 +376,9 @@ class CpodModel(BatchPOMDP):
 
     def sample_initial_state(self, rng):
         return self.initial_particles(1, rng)[0]
+
+
+_NO_SIGHT = np.zeros((1, 1, 1, 1), dtype=np.uint8)  # the kernels' sight table where the model has none
 
 
 def _c(a, dtype=np.float64) -> np.ndarray:

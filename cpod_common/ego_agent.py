@@ -12,6 +12,7 @@ Modes, for the paper's comparison (§V-B):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -26,6 +27,7 @@ from .intention import Intention
 from .iov import identify_iov
 from .kinematics import PurePursuit
 from .messages import Control, Decision, PlannerStats, SensingMap, SensorFrame
+from .occluded_vehicles import UnseenVehicles
 from .perception import merge_maps
 from .pomdp.despot import Despot, DespotConfig
 from .road_context import RoadContext
@@ -33,7 +35,9 @@ from .scenarios import Scenario, VehicleInit
 from .vehicle_agent import perceived_objects
 
 MODES = ("cpod", "cpwo", "cpw", "rule")
+OCCLUSION = ("paper", "hypotheses")  # [planner] occlusion: the models of what the ego does not see
 PLANNER_STREAM = 2  # decision k's generators are seeded with [seed, PLANNER_STREAM, tick]
+UNSEEN_STREAM = 3  # ... and the draws of its unseen vehicles with [seed, UNSEEN_STREAM, tick]
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,11 @@ class PlannerConfig:
     pruning_constant: float = 0.0  # lambda
     discount: float = 0.95
     relevance_m: float = 100.0  # vehicles farther than this from the ego stay out of the model
+    # what the ego does not see: "paper" models only the extended map's vehicles (paper §IV-B-2); "hypotheses"
+    # adds vehicles tracked but unseen now and hypotheses of unseen traffic ([[traffic]]), and observes in the
+    # tree what the ego and, after an ACTIVE step, the IOV would see (cpod_common.occluded_vehicles)
+    occlusion: str = "paper"
+    track_memory_s: float = 6.0  # "hypotheses": a tracked vehicle unseen this long leaves the model [s]
     model: CpodConfig = field(default_factory=CpodConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)
 
@@ -63,6 +72,11 @@ class PlannerConfig:
         if unknown:
             raise ValueError(f"planner: unknown key {sorted(unknown)[0]!r}")
         kw = {}
+        if "occlusion" in table:
+            occlusion = table.pop("occlusion")
+            if occlusion not in OCCLUSION:
+                raise ValueError(f"planner.occlusion: {occlusion!r} is not one of {', '.join(OCCLUSION)}")
+            kw["occlusion"] = occlusion
         for k, v in table.items():
             default = cls.__dataclass_fields__[k].default
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -114,6 +128,9 @@ class EgoAgent:
         self.ego_value = EgoValueTable.build(self.allowed, self.goal_s, self.cfg.model, self.cfg.discount,
                                              self.cfg.search_depth)
         self.beliefs = BeliefTracker(self.context, self.vehicle_id, self.cfg.belief)
+        self.unseen = (UnseenVehicles(scenario, self.context, self.tables, spec.route, self.cfg.track_memory_s)
+                       if self.cfg.occlusion == "hypotheses" else None)
+        self._cleared_seq: int | None = None  # the IOV map whose view last cleared the unseen traffic
         cpod_kernels.warm_up()  # once per process: the compiled model loads now, not at the first decision
         self.connected = {v.id for v in scenario.vehicles if v.connected and v.id != spec.id}
         self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
@@ -167,8 +184,11 @@ class EgoAgent:
         merged = self.extended_map(frame)
         objects = perceived_objects(merged)
         self.beliefs.update(merged)
+        ego_view = self._update_unseen(frame, merged) if self.unseen is not None else None
         self.iov = identify_iov(self.route, self.s, objects, self.context, self.connected, ego_id=self.vehicle_id)
         ctx = self._context(frame, objects, own_ids)
+        if self.unseen is not None:
+            ctx = self._with_unseen(ctx, frame, objects, ego_view)
         cpod_pin = self._pinned_cpod(objects)
         model = CpodModel(ctx, self.tables, self.cfg.model, self.cfg.discount, pinned_cpod=cpod_pin)
         rng = np.random.default_rng([self.seed, PLANNER_STREAM, frame.tick])
@@ -204,6 +224,28 @@ class EgoAgent:
             normal = self.beliefs.belief(iov.id)[Intention.NORMAL]
             return ACTIVE if decelerating or normal < 0.5 else DEACTIVE
         return None
+
+    def _update_unseen(self, frame: SensorFrame, merged: SensingMap):
+        """The occluded-traffic belief's step: what the ego sees now, and what the IOV saw if its map came in."""
+        own = perceived_objects(frame.map)
+        ego_view = self.unseen.view_of(self.route.id, self.s, own)
+        views = [ego_view]
+        m = self.last_iov_map
+        if merged is not frame.map and m is not None and m.seq != self._cleared_seq:  # a new IOV map came in
+            self._cleared_seq = m.seq
+            view = self.unseen.iov_view(m, perceived_objects(m), self.beliefs.route_belief(m.sender))
+            if view is not None:
+                views.append(view)
+        self.unseen.update(self.scenario.sim.decision_period, views)
+        return ego_view
+
+    def _with_unseen(self, ctx: PlanningContext, frame: SensorFrame, objects, ego_view) -> PlanningContext:
+        rng = np.random.default_rng([self.seed, UNSEEN_STREAM, frame.tick])
+        seen = {o.id for o in objects}
+        extra = self.unseen.vehicles(rng, self.cfg.num_scenarios, self.beliefs, seen, self.s,
+                                     (frame.own.x, frame.own.y), ego_view, self.scenario.sim.decision_period,
+                                     self.cfg.relevance_m)
+        return dataclasses.replace(ctx, vehicles=ctx.vehicles + tuple(extra), sight=self.unseen.sight)
 
     def _context(self, frame: SensorFrame, objects, own_ids) -> PlanningContext:
         own = frame.own

@@ -57,6 +57,8 @@ def add_subcommands(subparsers) -> None:
                     help="run each trial through the real Zenoh services in lockstep (one run id and ports each)")
     ev.add_argument("--out", type=Path, default=None, help="output folder (default runs/eval-<scenario>-s<seed>-n<trials>)")
     ev.add_argument("--no-traces", action="store_true", help="do not write DIR/traces/<mode>-<trial>.json")
+    ev.add_argument("--occlusion", default=None, help="the planner's model of what the ego does not see, over the "
+                                                      "scenario's [planner] occlusion: paper or hypotheses")
     ev.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
     ev.set_defaults(handler=cmd_eval)
 
@@ -108,7 +110,7 @@ def cmd_eval(args) -> int:
         return 2
     out = args.out or Path("runs") / f"eval-{name}-s{args.seed}-n{args.trials}"
     cfg = EvalConfig(args.scenario, modes, args.trials, args.seed, args.jobs, args.distributed, out,
-                     traces=not args.no_traces)
+                     traces=not args.no_traces, occlusion=args.occlusion)
     try:
         cfg.validate()
     except (EvalError, scenarios.ScenarioError) as e:

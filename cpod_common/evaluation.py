@@ -77,6 +77,7 @@ class EvalConfig:
     distributed: bool = False
     out: Path = Path("runs/eval")
     traces: bool = True
+    occlusion: str | None = None  # overrides the scenario's [planner] occlusion (in-process only)
 
     def validate(self) -> "scenarios.Scenario":
         """Check the arguments; returns the loaded scenario. Raises EvalError or ScenarioError (one line)."""
@@ -94,12 +95,28 @@ class EvalConfig:
         if not isinstance(self.seed, int) or self.seed < 0:
             raise EvalError(f"--seed: expected a non-negative integer, got {self.seed}")
         scenario = scenarios.load(self.scenario)
+        if self.occlusion is not None:
+            from .ego_agent import OCCLUSION
+
+            if self.occlusion not in OCCLUSION:
+                raise EvalError(f"--occlusion: {self.occlusion!r} is not one of {', '.join(OCCLUSION)}")
+            if self.distributed:
+                raise EvalError("--occlusion: the services read the scenario file; with --distributed, set "
+                                "[planner] occlusion in it")
+            scenario = with_occlusion(scenario, self.occlusion)
         from .link_model import services_only
 
         why = None if self.distributed else services_only(scenario.link)
         if why:
             raise EvalError(f"--scenario: {scenario.name}: {why}; add --distributed")
         return scenario
+
+
+def with_occlusion(scenario: "scenarios.Scenario", occlusion: str | None) -> "scenarios.Scenario":
+    """The scenario with its ``[planner] occlusion`` set (unchanged for None)."""
+    if occlusion is None:
+        return scenario
+    return dataclasses.replace(scenario, planner={**scenario.planner, "occlusion": occlusion})
 
 
 def parse_modes(text: str) -> tuple[str, ...]:
@@ -127,6 +144,7 @@ class TrialTask:
     distributed: bool
     traces: bool
     out: str  # the eval's folder; a distributed trial runs in out/runs/<mode>-<trial>
+    occlusion: str | None = None  # the planner's occlusion model, over the scenario's
 
 
 _SCENARIOS: dict[tuple, "scenarios.Scenario"] = {}  # a worker loads each scenario file once
@@ -240,7 +258,7 @@ def run_distributed(scenario: "scenarios.Scenario", mode: str, seed: int, out: P
 
 def run_task(task: TrialTask) -> tuple[dict, dict | None]:
     """One (mode, trial): its CSV row and its trace (None when not kept). Runs in a worker process."""
-    scenario = _scenario(task.scenario_path)
+    scenario = with_occlusion(_scenario(task.scenario_path), task.occlusion)
     try:
         if task.distributed:
             res = run_distributed(scenario, task.mode, task.seed, Path(task.out) / "runs" / f"{task.mode}-{task.trial}")
@@ -298,8 +316,8 @@ class Progress:
 # ------------------------------------------------------------------------------------------ the whole eval
 def tasks_for(cfg: EvalConfig, scenario_path: Path) -> list[TrialTask]:
     """Trial-major order (trial 0 of every mode, then trial 1, ...), so a partial run stays paired."""
-    return [TrialTask(str(scenario_path), mode, i, cfg.seed + i, cfg.distributed, cfg.traces, str(cfg.out))
-            for i in range(cfg.trials) for mode in cfg.modes]
+    return [TrialTask(str(scenario_path), mode, i, cfg.seed + i, cfg.distributed, cfg.traces, str(cfg.out),
+                      cfg.occlusion) for i in range(cfg.trials) for mode in cfg.modes]
 
 
 def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = lambda: None
@@ -358,7 +376,8 @@ def evaluate(cfg: EvalConfig, progress: bool = False) -> dict:
     summary["args"] = {"scenario": cfg.scenario, "scenario_name": scenario.name, "scenario_path": str(path),
                        "modes": list(cfg.modes), "trials": cfg.trials, "seed": cfg.seed,
                        "seeds": [cfg.seed, cfg.seed + cfg.trials - 1], "jobs": cfg.jobs,
-                       "distributed": cfg.distributed, "engine": "distributed" if cfg.distributed else "in-process"}
+                       "distributed": cfg.distributed, "engine": "distributed" if cfg.distributed else "in-process",
+                       "occlusion": cfg.occlusion}
     summary["budget"] = {"planner": budget, "dt_s": scenario.sim.dt, "decision_period_s": scenario.sim.decision_period,
                          "max_time_s": scenario.sim.max_time}
     (out / "summary.json").write_text(json.dumps(finite_or_null(summary), indent=2, sort_keys=False) + "\n")

@@ -185,6 +185,16 @@ class VehicleSpec:
 
 
 @dataclass(frozen=True)
+class TrafficSpec:
+    """A ``[[traffic]]`` entry: the unseen vehicles the ego may assume on ``lane`` (the prior of its occluded-
+    traffic hypotheses, ``[planner] occlusion = "hypotheses"``; :mod:`cpod_common.occluded_traffic`)."""
+
+    lane: str
+    density_per_km: float  # a Poisson stream of this many vehicles per km of lane [1/km]
+    intentions: tuple[float, float, float, float]  # each one's intention, weights over Intention (normalised)
+
+
+@dataclass(frozen=True)
 class SimSpec:
     dt: float = 0.1  # physics tick [s]
     decision_period: float = 0.5  # ego decision period [s] (2 Hz, paper §V-A)
@@ -244,6 +254,7 @@ class Scenario:
     vehicles: tuple[VehicleSpec, ...]
     driver: DriverParams
     planner: dict = field(default_factory=dict)  # read by the planner's own config
+    traffic: tuple[TrafficSpec, ...] = ()  # unseen traffic the ego may assume, per lane
 
     def vehicle(self, vid: str) -> VehicleSpec:
         for v in self.vehicles:
@@ -407,6 +418,16 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
     lane_ids = [lane.id for lane in lanes]
     _unique(top, "lanes", lane_ids)
 
+    traffic = []
+    for t in top.tables("traffic"):
+        lane = t.str_("lane", required=True)
+        if lane not in lane_ids:
+            t.fail(f"unknown lane {lane!r}", "lane")
+        density = t.num("density_per_km", required=True, lo=0.0, hi=1000.0)
+        traffic.append(TrafficSpec(lane, density, _intentions(t)))
+        t.done()
+    _unique(top, "traffic", [x.lane for x in traffic])
+
     routes: dict[str, list[str]] = {}
     for t in top.tables("routes", required=True):
         rid = t.str_("id", required=True, ident=True)
@@ -440,13 +461,7 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
         if route not in routes:
             t.fail(f"unknown route {route!r}", "route")
         start = _start(t.table("start", required=True), [v.id for v in vehicles])
-        intentions = (0.0, 0.0, 1.0, 0.0)
-        if (it := t.table("intention")) is not None:
-            w = [it.num(i.name, 0.0, lo=0.0, hi=1e9) for i in Intention]
-            it.done()
-            if sum(w) <= 0:
-                it.fail("the intention weights sum to zero")
-            intentions = tuple(x / sum(w) for x in w)
+        intentions = _intentions(t)
         switch_time, switch_to = None, None
         if (sw := t.table("switch")) is not None:
             switch_time = sw.dist("at_s", required=True, lo=0.0, hi=3600.0)
@@ -461,11 +476,23 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
     if [v.role for v in vehicles].count("ego") != 1:
         top.fail("exactly one vehicle must have role = \"ego\"", "vehicles")
     top.done()
-    scenario = Scenario(name, path, description, sim, sensor, link, network, tuple(vehicles), driver, planner)
+    scenario = Scenario(name, path, description, sim, sensor, link, network, tuple(vehicles), driver, planner,
+                        tuple(traffic))
     for v in vehicles:  # zones needed by timed starts must exist
         if v.start.arrive_with is not None:
             scenario._zone(scenario.vehicle(v.start.arrive_with).route, v.route)
     return scenario
+
+
+def _intentions(t: _Table) -> tuple[float, float, float, float]:
+    """An optional ``intention = { NAME = weight, ... }`` table, normalised; NORMAL when absent."""
+    if (it := t.table("intention")) is None:
+        return (0.0, 0.0, 1.0, 0.0)
+    w = [it.num(i.name, 0.0, lo=0.0, hi=1e9) for i in Intention]
+    it.done()
+    if sum(w) <= 0:
+        it.fail("the intention weights sum to zero")
+    return tuple(x / sum(w) for x in w)
 
 
 def _start(t: _Table, earlier: list[str]) -> StartSpec:

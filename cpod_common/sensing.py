@@ -227,7 +227,7 @@ def _silhouette_corners(fleet: Fleet, tgt: np.ndarray, ox: np.ndarray, oy: np.nd
     return (x + c * ax_ - s * ay_, y + s * ax_ + c * ay_), (x + c * bx_ - s * by_, y + s * bx_ + c * by_)
 
 
-def _rays_cross(qx, qy, ax, ay, bx, by) -> np.ndarray:
+def rays_cross(qx, qy, ax, ay, bx, by) -> np.ndarray:
     """Does the ray from the origin to q properly cross segment a–b? (1-D component arrays, observer-relative.)"""
     sx, sy = bx - ax, by - ay
     den = qx * sy - qy * sx  # q × s; 0 when parallel -> inf/NaN -> False below
@@ -356,7 +356,7 @@ def visible_pairs(
 
     blocked = np.zeros((N_SAMPLES, n_pairs), dtype=bool)
     for k, (qx, qy) in enumerate(samples):  # N_SAMPLES = 3 iterations
-        blocked[k, seg_pair[_rays_cross(qx[seg_pair], qy[seg_pair], ax, ay, bx, by)]] = True
+        blocked[k, seg_pair[rays_cross(qx[seg_pair], qy[seg_pair], ax, ay, bx, by)]] = True
     seen = ~blocked.all(axis=0)
     return VisiblePairs(obs_ids, p_obs[seen], p_tgt[seen], n_pairs)
 

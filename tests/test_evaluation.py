@@ -27,7 +27,7 @@ def small_scenario(folder: Path, max_time_s: float = 9.0) -> Path:
     """The T-junction with a small planner budget and a short run, as a file in ``folder``."""
     text = scenarios.resolve("t_junction").read_text()
     lines = [f"max_time_s = {max_time_s}" if ln.startswith("max_time_s") else ln for ln in text.splitlines()]
-    assert "[planner]" not in text
+    assert not any(ln.startswith("[planner") for ln in text.splitlines())  # its own table comes below
     path = folder / "t_junction_small.toml"
     path.write_text("\n".join(lines) + "\n\n[planner]\nmax_trials = 3\nnum_scenarios = 20\n")
     return path
@@ -171,6 +171,8 @@ def test_distributed_equals_in_process(three_trials, small, tmp_path):
     (["--jobs", "0"], "--jobs"),
     (["--scenario", "no_such_scenario"], "unknown scenario"),
     (["--scenario", "/nonexistent/x.toml"], "no such scenario file"),
+    (["--occlusion", "x-ray"], "--occlusion: 'x-ray' is not one of paper, hypotheses"),
+    (["--occlusion", "paper", "--distributed"], "with --distributed, set [planner] occlusion"),
 ])
 def test_bad_arguments_exit_nonzero_with_one_line(args, reason, tmp_path, capsys):
     from cpod_common import eval_cli as cli

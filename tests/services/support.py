@@ -98,7 +98,8 @@ def fast_scenario(name: str, folder: Path) -> Path:
     src = scenarios.resolve(name)
     text = src.read_text()
     path = folder / f"{name}.toml"
-    path.write_text(text if "[planner]" in text else text + FAST_PLANNER)
+    has_table = any(ln.startswith("[planner") for ln in text.splitlines())
+    path.write_text(text if has_table else text + FAST_PLANNER)
     return path
 
 
