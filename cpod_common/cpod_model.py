@@ -274,6 +274,24 @@ class CpodModel(BatchPOMDP):
             states[:, col + 3] = np.array(veh.routes)[choice]
         return states
 
+    def iov_behaviour_weights(self, states: np.ndarray, accel_obs: float, sigma: float, rng: np.random.Generator,
+                              draws: int = 8) -> np.ndarray | None:
+        """Weights of ``states`` by how well each explains the IOV's observed acceleration [m/s²]: the IOV reacts
+        to what it sees, so its braking is evidence of what the ego does not see (a stopped car ahead of it, a
+        main-road car it gives way to). The model's own step predicts the IOV's acceleration in each state (the
+        mean likelihood over ``draws`` random streams, ego CONSTANT and DEACTIVE); the likelihood of the
+        observation is Gaussian with ``sigma``. None without an IOV; uniform if nothing explains it."""
+        if self.ctx.iov is None:
+            return None
+        n = len(states)
+        rows = np.repeat(states, draws, axis=0)
+        res = self.step(rows, CONSTANT, rng.random(n * draws))  # CONSTANT is 3 * DEACTIVE + CONSTANT, or pinned
+        col = EGO_COLS + VEH_COLS * self.ctx.iov + 1
+        predicted = (res.next_states[:, col] - rows[:, col]) / self.cfg.step_s
+        like = np.exp(-0.5 * ((predicted - accel_obs) / sigma) ** 2).reshape(n, draws).mean(axis=1)
+        total = like.sum()
+        return like / total if total > 0 and np.isfinite(total) else np.full(n, 1.0 / n)
+
     # ----------------------------------------------------------------- dynamics (compiled: cpod_kernels)
     def step(self, states, action, random_numbers):
         return self.step_mixed(states, np.full(len(states), action, dtype=np.int64), random_numbers)

@@ -38,6 +38,8 @@ MODES = ("cpod", "cpwo", "cpw", "rule")
 OCCLUSION = ("paper", "hypotheses")  # [planner] occlusion: the models of what the ego does not see
 PLANNER_STREAM = 2  # decision k's generators are seeded with [seed, PLANNER_STREAM, tick]
 UNSEEN_STREAM = 3  # ... and the draws of its unseen vehicles with [seed, UNSEEN_STREAM, tick]
+BEHAVIOUR_STREAM = 4  # ... and the streams that weigh particles by the IOV's behaviour with [seed, 4, tick]
+ACCEL_SPREAD = 0.3  # beyond the speeds' noise, how far the IOV's acceleration may stray from the model's [m/s²]
 
 
 @dataclass(frozen=True)
@@ -131,6 +133,8 @@ class EgoAgent:
         self.unseen = (UnseenVehicles(scenario, self.context, self.tables, spec.route, self.cfg.track_memory_s)
                        if self.cfg.occlusion == "hypotheses" else None)
         self._cleared_seq: int | None = None  # the IOV map whose view last cleared the unseen traffic
+        self._iov_seen: tuple[str, float, float] | None = None  # (IOV, speed [m/s], t [s]) at the last decision
+        self.period = scenario.sim.decision_period
         cpod_kernels.warm_up()  # once per process: the compiled model loads now, not at the first decision
         self.connected = {v.id for v in scenario.vehicles if v.connected and v.id != spec.id}
         self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
@@ -193,12 +197,13 @@ class EgoAgent:
         model = CpodModel(ctx, self.tables, self.cfg.model, self.cfg.discount, pinned_cpod=cpod_pin)
         rng = np.random.default_rng([self.seed, PLANNER_STREAM, frame.tick])
         particles = model.initial_particles(self.cfg.num_scenarios, rng)
+        weights = self._behaviour_weights(model, particles, frame) if self.unseen is not None else None
         solver = Despot(model, DespotConfig(
             num_scenarios=self.cfg.num_scenarios, search_depth=self.cfg.search_depth, xi=self.cfg.xi,
             pruning_constant=self.cfg.pruning_constant, time_per_move=self.cfg.time_per_move,
             max_trials=self.cfg.max_trials, max_policy_sim_len=self.cfg.rollout_depth,
             seed=int(rng.integers(2**31))))
-        result = solver.search_particles(particles)
+        result = solver.search_particles(particles, weights)
         cpod, acc = model.full_action(result.action)
         self.a_acc, self.a_cpod = int(acc), int(cpod)
         beliefs = {vid: tuple(float(p) for p in b) for vid, b in self.beliefs.beliefs().items()}
@@ -238,6 +243,19 @@ class EgoAgent:
                 views.append(view)
         self.unseen.update(self.scenario.sim.decision_period, views)
         return ego_view
+
+    def _behaviour_weights(self, model: CpodModel, particles, frame: SensorFrame):
+        """Occlusion "hypotheses": weigh the particles by the IOV's acceleration since the last decision (what it
+        brakes for is what it sees), when the IOV was in the extended map both times."""
+        ctx = model.ctx
+        iov = ctx.vehicles[ctx.iov] if ctx.iov is not None else None
+        prev, self._iov_seen = self._iov_seen, (iov.id, iov.v, frame.t) if iov is not None else None
+        if iov is None or prev is None or prev[0] != iov.id or not 0 < frame.t - prev[2] <= 1.5 * self.period + 1e-9:
+            return None
+        accel = (iov.v - prev[1]) / (frame.t - prev[2])
+        sigma = math.hypot(math.sqrt(2.0) * self.scenario.sensor.sigma_speed / (frame.t - prev[2]), ACCEL_SPREAD)
+        rng = np.random.default_rng([self.seed, BEHAVIOUR_STREAM, frame.tick])
+        return model.iov_behaviour_weights(particles, accel, sigma, rng)
 
     def _with_unseen(self, ctx: PlanningContext, frame: SensorFrame, objects, ego_view) -> PlanningContext:
         rng = np.random.default_rng([self.seed, UNSEEN_STREAM, frame.tick])

@@ -116,3 +116,28 @@ def test_the_same_seed_gives_the_same_decisions_with_either_option(occlusion, si
     b, rb = decisions(single_lane, 3, planner, max_time=8.0)
     assert a == b and ra.trajectory == rb.trajectory
     assert decisions(single_lane, 4, planner, max_time=8.0)[1].trajectory != ra.trajectory
+
+
+def test_the_iov_braking_weighs_up_the_unseen_car_it_brakes_for(single_lane, tmp_path):
+    """What the IOV does is evidence of what it sees: an IOV braking hard is explained by a stopped car ahead of
+    it, an IOV keeping its speed by none. The particles' weights say so."""
+    ctx = RoadContext.build(single_lane, cache_dir=tmp_path)
+    tables = RouteTables.build(single_lane.network, ctx.v_ref_route)
+    cfg = CpodConfig()
+    route = single_lane.network.routes["road"]
+    allowed = ego_allowed_speeds(route, cfg.comfort_decel, tables.v_ref.shape[1] * 0.5)
+    k = 200
+    there = np.arange(k) % 2 == 0  # half the draws: a car stopped 12 m ahead of the IOV; the others: none
+    unseen = ModelVehicle("unseen:road", (0,), (1.0,), (0.0,), 0.0, (0.25, 0.25, 0.25, 0.25), False,
+                          (np.zeros(k, dtype=np.int64), np.where(there, 80.0, ABSENT_S), np.zeros(k),
+                           np.where(there, 0, 2)))
+    iov = ModelVehicle("iov", (0,), (1.0,), (63.5,), 9.0, (0.0, 0.0, 1.0, 0.0), False)
+    ctx_ = PlanningContext(0, 40.0, 9.0, route.length - 20.0, allowed, (iov, unseen), 0, None,
+                           RouteVisibility.build(single_lane.network, single_lane.sensor))
+    m = CpodModel(ctx_, tables, cfg)
+    states = m.initial_particles(k, np.random.default_rng(0))
+    stopped = states[:, 6] < ABSENT_S
+    braking = m.iov_behaviour_weights(states, -4.0, 0.6, np.random.default_rng(1))
+    cruising = m.iov_behaviour_weights(states, 0.0, 0.6, np.random.default_rng(1))
+    assert abs(braking.sum() - 1.0) < 1e-12 and abs(cruising.sum() - 1.0) < 1e-12
+    assert braking[stopped].sum() > 0.95 and cruising[stopped].sum() < 0.05
