@@ -33,7 +33,7 @@ screenshot: $(STAMP)
 	@command -v xvfb-run >/dev/null || { echo "make screenshot: xvfb-run is missing: sudo apt-get install xvfb mesa-vulkan-drivers" >&2; exit 1; }
 	@ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || { echo "make screenshot: Mesa's software Vulkan is missing: sudo apt-get install mesa-vulkan-drivers" >&2; exit 1; }
 	@$(PY) -c "import pyarrow" 2>/dev/null || { echo "make screenshot: pyarrow is missing: $(PY) -m pip install pyarrow" >&2; exit 1; }
-	$(VENV)/bin/cpod run --scenario t_junction --mode cpod --seed 0 --out $(SHOT_RUN) --run-id screenshot --quiet
+	$(VENV)/bin/cpod run --scenario t_junction --ego-mode cpod --seed 0 --out $(SHOT_RUN) --run-id screenshot --quiet
 	$(PY) -m cpod_common.recording screenshot $(SHOT_RUN) $(SHOT_PNG)
 
 clean:

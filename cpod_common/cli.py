@@ -22,14 +22,17 @@ import time
 from pathlib import Path
 
 from . import eval_cli, scenarios
+from .command_line import OneLineParser, VersionAction
 from .keys import validate_run_id
 from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
                        recording_outcome)
 from .transport import nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
+from .versions import version_line
 
 RUN_TIMEOUT_S = 600.0  # a local run that has not finished by then is stopped [s]
+SCENARIO_COLUMNS = ("name", "description", "file")
 
 
 def _run_id(text: str) -> str:
@@ -40,13 +43,16 @@ def _run_id(text: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cpod", description="Cooperative perception on demand.")
+    parser = OneLineParser(prog="cpod", description="Cooperative perception on demand.")
+    parser.add_argument("--version", action=VersionAction, version=version_line())
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("scenarios", help="list the scenarios available by name")
     run = sub.add_parser("run", help="run one trial of a scenario, every vehicle its own process")
     run.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
-    run.add_argument("--mode", choices=EGO_MODES, default=None,
+    run.add_argument("--ego-mode", choices=EGO_MODES, default=None,
                      help="the ego's decision mode (default: cpod once the planner is there, else driver)")
+    run.add_argument("--mode", choices=EGO_MODES, default=None, dest="deprecated_mode",
+                     help="deprecated: the same as --ego-mode (a service's --mode is its Zenoh mode)")
     run.add_argument("--seed", type=nonneg_int_arg, default=0, help="selects the trial and seeds all noise")
     run.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                      help="lockstep: deterministic, as fast as the services go; realtime: ticks on the wall clock")
@@ -91,9 +97,11 @@ def cmd_keygen(args) -> int:
 
 
 def cmd_scenarios(_args) -> int:
-    for name, path in sorted(scenarios.available().items()):
-        sc = scenarios.load(path)
-        print(f"{name:14s} {sc.description}  ({path})")
+    found = sorted(scenarios.available().items())
+    rows = [(name, scenarios.load(path).description, str(path)) for name, path in found]
+    widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(SCENARIO_COLUMNS[:2])]
+    for row in [SCENARIO_COLUMNS] + rows:
+        print(f"{row[0]:{widths[0]}s}  {row[1]:{widths[1]}s}  {row[2]}".rstrip())
     return 0
 
 
@@ -187,8 +195,15 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
 
 
 def cmd_run(args) -> int:
+    if args.deprecated_mode is not None:
+        print("cpod run: --mode is deprecated, use --ego-mode (the services' --mode is the Zenoh mode)",
+              file=sys.stderr)
+        if args.ego_mode not in (None, args.deprecated_mode):
+            print(f"cpod: error: --mode {args.deprecated_mode} and --ego-mode {args.ego_mode} disagree",
+                  file=sys.stderr)
+            return 2
     scenario = scenarios.load(args.scenario)
-    mode = args.mode or default_ego_mode()
+    mode = args.ego_mode or args.deprecated_mode or default_ego_mode()
     run_id = args.run_id or f"{scenario.name}-{args.seed}-{mode}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
     out = args.out or Path("runs") / run_id
     try:
@@ -203,7 +218,7 @@ def cmd_run(args) -> int:
         make_agents(scenario, scenario.draw(args.seed), mode, args.seed)  # a mode that cannot run fails here, once
         return run_distributed(args, scenario, mode, run_id, out)
     except AgentUnavailable as e:
-        print(f"cpod: error: --mode: {e}", file=sys.stderr)
+        print(f"cpod: error: --ego-mode: {e}", file=sys.stderr)
         return 2
 
 

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from . import scenarios
+from .command_line import OneLineParser
 
 PROG = "cpod"
 
@@ -33,13 +34,6 @@ def _int(kind: str, lo: int):
     return parse
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    """argparse prints the whole usage before an error; these subcommands print one line."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def add_subcommands(subparsers) -> None:
     """Add ``eval`` and ``report`` to the ``cpod`` command's subparsers; each sets ``handler``."""
     from .evaluation import default_jobs
@@ -48,10 +42,10 @@ def add_subcommands(subparsers) -> None:
                                description="Run N paired trials of a scenario per ego mode (trial i: seed S+i) "
                                            "and write DIR/trials.csv, DIR/summary.json and DIR/traces/.")
     ev.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
-    ev.add_argument("--modes", default="cpod,cpwo,cpw,rule", help="comma-separated ego modes (default: %(default)s)")
+    ev.add_argument("--modes", default="cpod,cpwo,cpw,rule", help="comma-separated ego modes")
     ev.add_argument("--trials", type=_int("a positive number of trials", 1), default=4, help="trials per mode")
     ev.add_argument("--jobs", type=_int("at least 1 job", 1), default=default_jobs(),
-                    help="parallel worker processes (default: %(default)s)")
+                    help="parallel worker processes")
     ev.add_argument("--seed", type=_int("a non-negative integer", 0), default=0, help="trial i uses seed SEED+i")
     ev.add_argument("--distributed", action="store_true",
                     help="run each trial through the real Zenoh services in lockstep (one run id and ports each)")
@@ -67,10 +61,8 @@ def add_subcommands(subparsers) -> None:
                                             "and Fig. 5 (one trial's time series) next to the data.")
     rep.add_argument("dir", type=Path, help="a folder written by `cpod eval`")
     rep.add_argument("--trial", type=_int("a non-negative integer", 0), default=0, help="the trial of Fig. 5")
-    rep.add_argument("--mode", default="cpod", help="the mode of Fig. 5 (default: %(default)s)")
+    rep.add_argument("--mode", default="cpod", help="the mode of Fig. 5")
     rep.set_defaults(handler=cmd_report)
-    for p in (ev, rep):  # errors in one line
-        p.error = _OneLineParser.error.__get__(p)
 
 
 def _fmt(stat: dict, digits: int = 2) -> str:
@@ -144,7 +136,7 @@ def cmd_report(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(prog=PROG, description="cpod eval and report (standalone entry, for testing).")
+    parser = OneLineParser(prog=PROG, description="cpod eval and report (standalone entry, for testing).")
     sub = parser.add_subparsers(dest="command", required=True)
     add_subcommands(sub)
     return parser

@@ -43,11 +43,16 @@ def router_config(args):
     return conf
 
 
-def main(argv=None) -> int:
+def build_parser(prog: str = "cpod-router") -> ServiceParser:
+    p = ServiceParser(prog=prog, description="A Zenoh router (Python), in place of zenohd.")
+    add_transport_args(p, run=False)
+    return p
+
+
+def main(argv=None, prog: str = "cpod-router") -> int:
     import zenoh
 
-    p = ServiceParser(prog="cpod-router", description="A Zenoh router (Python), in place of zenohd.")
-    add_transport_args(p)
+    p = build_parser(prog)
     args = parse_or_exit(p, argv)
     args.mode = "router"
     if os.environ.get("RUST_LOG"):  # e.g. zenoh::net::routing::interceptor=trace: every ACL decision

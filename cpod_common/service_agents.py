@@ -90,7 +90,7 @@ def make_agent(scenario: Scenario, trial: Trial, vehicle_id: str, mode: str, see
     why = ego_agent_import_error()
     if why is not None:
         raise AgentUnavailable(f"ego mode {mode!r} needs cpod_common.ego_agent, which does not import ({why}); "
-                               f"use --mode driver until it does")
+                               f"use --ego-mode driver until it does")
     from .ego_agent import EgoAgent
 
     return EgoAgent(scenario, trial.vehicles[ego], mode, seed)

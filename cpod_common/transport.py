@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 from typing import Callable, Iterable
 
+from .command_line import OneLineParser
 from .keys import validate_run_id
 
 ZENOH_MODES = ("peer", "client", "router")
@@ -108,14 +109,13 @@ nonneg_int_arg = arg_type(_nonneg_int)
 pos_float_arg = arg_type(_pos_float)
 
 
-class ServiceParser(argparse.ArgumentParser):
-    """argparse that exits 2 with one line naming the bad flag."""
-
-    def error(self, message: str):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+class ServiceParser(OneLineParser):
+    """argparse that exits 2 with one line naming the bad flag, and shows the defaults in ``--help``."""
 
 
-def add_transport_args(p: argparse.ArgumentParser) -> None:
+def add_transport_args(p: argparse.ArgumentParser, run: bool = True) -> None:
+    """The transport flags; ``run``: also the run's own (``--run-id``, ``--scenario``, ``--seed``), which a
+    router, serving every run at once, has no use for."""
     g = p.add_argument_group("transport (each flag also reads a CPOD_* environment variable)")
     g.add_argument("--mode", default=None, help="Zenoh mode: peer, client or router [CPOD_MODE, default peer]")
     g.add_argument("--connect", nargs="+", default=None, metavar="ENDPOINT", help="endpoints to connect to [CPOD_CONNECT]")
@@ -128,6 +128,8 @@ def add_transport_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--password-file", default=None, metavar="FILE",
                    help="a file whose first line is the user's password [CPOD_ZENOH_PASSWORD_FILE; or the "
                         "password itself in CPOD_ZENOH_PASSWORD]")
+    if not run:
+        return
     r = p.add_argument_group("run")
     r.add_argument("--run-id", default=None, help="run id: keys live under cpod/<run_id> [CPOD_RUN_ID, default 'default']")
     r.add_argument("--scenario", default=None, help="scenario name or TOML path [CPOD_SCENARIO, default t_junction]")
@@ -185,6 +187,8 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
     if args.multicast_scouting is None:
         args.multicast_scouting = _env("CPOD_MULTICAST_SCOUTING") in ("1", "true", "yes", "on")
     args.user, args.password = _auth(args)
+    if not hasattr(args, "seed"):  # a router: no run of its own
+        return args
     run_id, where = pick("run_id", "CPOD_RUN_ID", "default")
     try:
         args.run_id = validate_run_id(run_id)

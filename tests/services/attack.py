@@ -19,7 +19,7 @@ def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, s
     """(results.json, ego.json, the hostile's report, the run folder) of one run under attack."""
     out = folder / tag
     path = fast_scenario("t_junction", folder)
-    run = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--mode", mode, "--seed",
+    run = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--ego-mode", mode, "--seed",
                             str(seed), "--out", str(out), "--quiet", "--no-recording", "--run-id", run_id(tag)],
                            cwd=ROOT, env={**env(), "CPOD_START_DELAY_S": str(START_DELAY_S)},
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -115,7 +115,7 @@ class RunCache:
         if key not in self.runs:
             out = self.folder / "-".join(map(str, key))
             path = fast_scenario(scenario, self.folder)
-            args = ["run", "--scenario", str(path), "--mode", mode, "--seed", str(seed), "--out", str(out), "--quiet",
+            args = ["run", "--scenario", str(path), "--ego-mode", mode, "--seed", str(seed), "--out", str(out), "--quiet",
                     "--run-id", run_id(mode)] + (["--in-process"] if in_process else [])
             r = cpod(*args, timeout=180)
             assert r.returncode == 0, f"cpod {' '.join(args)} failed:\n{r.stdout}\n{r.stderr}"

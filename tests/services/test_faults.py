@@ -113,7 +113,7 @@ def texts(recorded, entity):
 # ------------------------------------------------------------------------------------------ a vehicle killed
 def test_a_killed_iov_is_seen_by_the_ego_within_a_second_and_the_run_completes(started, tmp_path):
     path = short_scenario(tmp_path)
-    run = started("--scenario", str(path), "--mode", "probe-always", "--seed", "1", "--clock", "lockstep")
+    run = started("--scenario", str(path), "--ego-mode", "probe-always", "--seed", "1", "--clock", "lockstep")
     run.wait_sim_time(2.0)
     iov_pid = run.pids()["iov-iov"]
     killed_at = time.clock_gettime(time.CLOCK_MONOTONIC)  # the clock every process of this host shares
@@ -146,7 +146,7 @@ def test_a_killed_iov_is_seen_by_the_ego_within_a_second_and_the_run_completes(s
 
 def test_the_killed_ego_ends_the_run_at_the_tick_timeout_with_partial_results(started, tmp_path):
     path = short_scenario(tmp_path)
-    run = started("--scenario", str(path), "--mode", "driver", "--seed", "1", "--clock", "lockstep",
+    run = started("--scenario", str(path), "--ego-mode", "driver", "--seed", "1", "--clock", "lockstep",
                   "--tick-timeout-s", "1.5")
     run.wait_sim_time(1.0)
     pids = run.pids()
@@ -174,7 +174,7 @@ def test_the_killed_ego_ends_the_run_at_the_tick_timeout_with_partial_results(st
 # ------------------------------------------------------------------------------------------ a signal
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_mid_run_leaves_partial_results_a_readable_recording_and_no_process(started, tmp_path, sig):
-    run = started("--scenario", str(short_scenario(tmp_path)), "--mode", "driver", "--seed", "1",
+    run = started("--scenario", str(short_scenario(tmp_path)), "--ego-mode", "driver", "--seed", "1",
                   "--clock", "lockstep")
     run.wait_sim_time(1.0)
     pids = run.pids()
@@ -194,7 +194,7 @@ def test_a_signal_mid_run_leaves_partial_results_a_readable_recording_and_no_pro
 # ------------------------------------------------------------------------------------------ a lossy, late link
 def test_a_lossy_late_link_delivers_fewer_maps_two_ticks_late(started, tmp_path):
     path = short_scenario(tmp_path, "t_junction_lossy", max_time_s=8.0)
-    run = started("--scenario", str(path), "--mode", "probe-always", "--seed", "1", "--quiet", "--no-recording")
+    run = started("--scenario", str(path), "--ego-mode", "probe-always", "--seed", "1", "--quiet", "--no-recording")
     assert run.wait() == 0, run.stderr()
     res = run.results()
     ego = json.loads((run.out / "ego.json").read_text())
@@ -233,7 +233,7 @@ def test_the_ego_agent_plans_on_board_only_once_the_iov_is_unavailable(tmp_path)
 def test_a_lossy_link_is_refused_in_process_where_the_link_is_perfect():
     from .support import cpod
 
-    r = cpod("run", "--scenario", "t_junction_lossy", "--in-process", "--mode", "driver", timeout=60)
+    r = cpod("run", "--scenario", "t_junction_lossy", "--in-process", "--ego-mode", "driver", timeout=60)
     assert r.returncode == 2 and "loss 0.3 and delay 200 ms" in r.stderr and "--in-process" in r.stderr
     r = cpod("eval", "--scenario", "t_junction_lossy", "--modes", "driver", "--trials", "1", timeout=60)
     assert r.returncode == 2 and "add --distributed" in r.stderr

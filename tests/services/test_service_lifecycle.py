@@ -19,9 +19,12 @@ SERVICES = {
 @pytest.mark.parametrize("name", sorted(SERVICES))
 def test_starts_alone_and_stops_cleanly_on_sigterm(name, tmp_path):
     (port,) = free_ports(1)
-    proc = subprocess.Popen([PY, *SERVICES[name], "--run-id", run_id(name), "--listen", f"tcp/127.0.0.1:{port}",
-                             "--out" if name in ("world", "ego", "iov") else "--seed", str(tmp_path) if name in
-                             ("world", "ego", "iov") else "0"],
+    args = ["--listen", f"tcp/127.0.0.1:{port}"]
+    if name != "router":  # a router serves every run: it takes no run flags
+        args += ["--run-id", run_id(name), "--seed", "0"]
+    if name in ("world", "ego", "iov"):
+        args += ["--out", str(tmp_path)]
+    proc = subprocess.Popen([PY, *SERVICES[name], *args],
                             cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_listening(port, proc)
