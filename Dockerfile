@@ -11,8 +11,8 @@ COPY cpod_common ./cpod_common
 COPY services ./services
 COPY benchmarks ./benchmarks
 COPY scenarios ./scenarios
-# editable, so that the scenarios/ folder next to the package stays where cpod_common looks for it
-RUN pip install -e . && python -m cpod_common.cpod_kernels  # compile the planner's kernels into the image
+# a normal install: the scenarios travel inside the package (cpod_common/scenario_files)
+RUN pip install . && python -m cpod_common.cpod_kernels  # compile the planner's kernels into the image
 
 # results land here; mount ./runs over it
 VOLUME ["/app/runs"]

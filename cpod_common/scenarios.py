@@ -23,7 +23,10 @@ from .intention import Intention
 from .sensing import SensorConfig
 from .roads import Building, Lane, Polyline, RoadNetwork, arc_points
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+# the scenarios shipped with cpod: inside an installed package (package data, pyproject.toml), else the source
+# tree's scenarios/ folder
+_PACKAGED = Path(__file__).resolve().parent / "scenario_files"
+SCENARIO_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parent.parent / "scenarios"
 ROLES = ("ego", "iov", "obstacle")
 ID_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.")
 
