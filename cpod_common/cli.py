@@ -4,6 +4,7 @@
     cpod run --scenario t_junction       run one trial and write DIR/results.json
     cpod eval --scenario t_junction      paired trials per mode: DIR/trials.csv, DIR/summary.json
     cpod report DIR                      the figures of an eval folder
+    cpod router                          a Zenoh router on tcp/127.0.0.1:7447, for services started by hand
 
 ``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
 peer to peer over Zenoh on loopback, waits for the run to end and prints its summary. ``--in-process`` runs
@@ -68,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-recording", action="store_true",
                      help="no Rerun recording (by default DIR/recording.rrd, merged from every service's own .rrd)")
     eval_cli.add_subcommands(sub)  # cpod eval, cpod report
+    sub.add_parser("router", add_help=False,  # its own flags: `cpod router --help` (main hands them over)
+                   help="a Zenoh router, by default on tcp/127.0.0.1:7447 where every service connects")
     keygen = sub.add_parser("keygen", help="an Ed25519 key pair per connected vehicle, for signed V2V maps")
     keygen.add_argument("--scenario", default="t_junction", help="a scenario name or a TOML path")
     keygen.add_argument("--out", type=Path, required=True, help="the key directory: <vehicle>.key and <vehicle>.pub")
@@ -223,6 +226,11 @@ def cmd_run(args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["router"]:
+        from .router import main as router_main
+
+        return router_main(argv[1:], prog="cpod router")
     args = build_parser().parse_args(argv)
     try:
         handler = getattr(args, "handler", None) or {"scenarios": cmd_scenarios, "run": cmd_run}[args.command]

@@ -290,6 +290,7 @@ def main(argv=None) -> int:
         args.scenario = args.scenario or info["scenario"]
         args.seed = args.seed if args.seed is not None else str(info["seed"])
         args.connect = args.connect or list(info["endpoints"].values())
+        args.mode = args.mode or "peer"  # cpod run's services are peers: a peer reaches each of them
         local = args.attach / "zenoh-local.json5"
         args.config = args.config or (str(local) if local.is_file() else None)
     try:

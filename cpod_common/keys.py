@@ -11,6 +11,7 @@ runs can share one Zenoh network::
     {ns}/v2v/stats                  bridge -> all      LinkStats
     {ns}/world/tick                 world -> all       Tick
     {ns}/world/truth                world -> recorders GroundTruth
+    {ns}/world/manifest             queryable (world)  RunManifest: asked with the asker's, answered with the run's
     {ns}/alive/{service}/{vid}      liveliness tokens
 
 Every variable chunk (run id, vehicle id, service name) must be a valid id:
@@ -93,6 +94,9 @@ class Keys:
 
     def truth(self) -> str:
         return f"{self.ns}/world/truth"
+
+    def manifest(self) -> str:
+        return f"{self.ns}/world/manifest"
 
     # --- liveliness -----------------------------------------------------
     def alive(self, service: str, vid: str) -> str:

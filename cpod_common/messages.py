@@ -69,7 +69,7 @@ __all__ = [
     "MessageError", "is_valid_id",
     "ObjectState", "SensorSpec", "SensingMap", "OwnState", "SensorFrame",
     "Control", "Tick", "PlannerStats", "Decision", "LinkStats",
-    "VehicleTruth", "GroundTruth", "Message", "MESSAGE_TYPES",
+    "VehicleTruth", "GroundTruth", "RunManifest", "Message", "MESSAGE_TYPES",
     "encode", "decode", "decode_as", "validate",
 ]
 
@@ -677,8 +677,25 @@ class GroundTruth:
     collisions: tuple[tuple[Id, Id], ...]
 
 
+@_message()
+@dataclass(frozen=True, slots=True)
+class RunManifest:
+    """What a service runs (cpod_common.run_manifest): the world's is the run's, and every other service's must
+    equal it in everything but who it is."""
+
+    service: Id                     # world, v2v_bridge, ego, iov
+    vehicle: Id                     # the vehicle it drives, else its service name
+    run_id: Id
+    scenario: Id                    # the scenario's name
+    scenario_sha256: Id             # of its content (cpod_common.run_manifest.scenario_digest), hex
+    seed: Count
+    clock: Annotated[str, _Choice(("lockstep", "realtime"))]
+    dt_s: Annotated[float, _Float(0.0, 10.0, lo_open=True)]   # the physics tick [s]
+    versions: dict[Id, Id]          # cpod, the message schema, eclipse-zenoh
+
+
 Message = Union[ObjectState, SensorSpec, SensingMap, OwnState, SensorFrame, Control, Tick,
-                PlannerStats, Decision, LinkStats, VehicleTruth, GroundTruth]
+                PlannerStats, Decision, LinkStats, VehicleTruth, GroundTruth, RunManifest]
 MESSAGE_TYPES: tuple[type, ...] = tuple(_STRUCTS)
 
 M = TypeVar("M")

@@ -1,7 +1,9 @@
 """A Zenoh router in Python (``python -m cpod_common.router``), for tests and machines without ``zenohd``.
 
-It stands in for the ``eclipse/zenoh`` container of docker-compose.yml: the same transport flags as every
-service (``--listen tcp/127.0.0.1:7447``), ``--mode`` forced to ``router``. It runs until SIGTERM or SIGINT.
+``cpod router`` runs it. With no ``--listen`` and no ``--config`` it listens on ``tcp/127.0.0.1:7447``, where
+every service connects by default, so ``cpod router`` and the services started with no flag find each other
+on one host. It also stands in for the ``eclipse/zenoh`` container of docker-compose.yml: the same transport
+flags as every service, ``--mode`` forced to ``router``. It runs until SIGTERM or SIGINT.
 
 ``--config deploy/zenoh/router.json5`` runs it with the deployment's user/password auth and access control
 (docs/deployment.md); the flags still override the file's endpoints. A relative
@@ -18,8 +20,8 @@ import os
 import sys
 from pathlib import Path
 
-from .transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
-                        log, parse_or_exit, zenoh_config)
+from .transport import (DEFAULT_ROUTER, Inbox, ServiceParser, UsageError, add_transport_args, close_session,
+                        install_stop_signals, log, parse_or_exit, zenoh_config)
 
 DICTIONARY_KEY = "transport/auth/usrpwd/dictionary_file"
 
@@ -44,7 +46,9 @@ def router_config(args):
 
 
 def build_parser(prog: str = "cpod-router") -> ServiceParser:
-    p = ServiceParser(prog=prog, description="A Zenoh router (Python), in place of zenohd.")
+    p = ServiceParser(prog=prog, description=f"A Zenoh router (Python), in place of zenohd; with neither --listen "
+                                             f"nor --config it listens on {DEFAULT_ROUTER}, where the services "
+                                             f"connect by default.")
     add_transport_args(p, run=False)
     return p
 
@@ -55,6 +59,8 @@ def main(argv=None, prog: str = "cpod-router") -> int:
     p = build_parser(prog)
     args = parse_or_exit(p, argv)
     args.mode = "router"
+    if not args.listen and not args.config:
+        args.listen = [DEFAULT_ROUTER]
     if os.environ.get("RUST_LOG"):  # e.g. zenoh::net::routing::interceptor=trace: every ACL decision
         zenoh.init_log_from_env_or("error")
     try:

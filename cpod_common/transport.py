@@ -3,8 +3,11 @@
 This is the one module of ``cpod_common`` that knows Zenoh. Every service takes the same transport flags,
 each with an environment variable for containers (a flag beats its variable, a variable beats the default):
 
-    --mode {peer,client,router}  CPOD_MODE      Zenoh mode (not the ego's decision mode: see --ego-mode)
-    --connect ENDPOINT...        CPOD_CONNECT   comma-separated, e.g. tcp/router:7447
+    --mode {peer,client,router}  CPOD_MODE      Zenoh mode (not the ego's decision mode: see --ego-mode);
+                                                default client
+    --connect ENDPOINT...        CPOD_CONNECT   comma-separated, e.g. tcp/router:7447; a client with neither
+                                                this nor --config connects to tcp/127.0.0.1:7447, where
+                                                `cpod router` listens by default
     --listen ENDPOINT...         CPOD_LISTEN    comma-separated, e.g. tcp/127.0.0.1:7448
     --config FILE                CPOD_CONFIG    a Zenoh JSON5 config file; the flags above override it
     --multicast-scouting         CPOD_MULTICAST_SCOUTING=1   off by default (explicit endpoints)
@@ -14,6 +17,11 @@ each with an environment variable for containers (a flag beats its variable, a v
     --run-id ID                  CPOD_RUN_ID    the key namespace cpod/<run_id>
     --scenario NAME|PATH         CPOD_SCENARIO
     --seed N                     CPOD_SEED
+    --startup-timeout-s S        CPOD_STARTUP_TIMEOUT_S     how long to wait for the router and the peers
+
+So on one host every service finds the others through one local router with no flag at all. While a
+service waits (for the router, for the world, for its peers) it says what it waits for every
+:data:`WAIT_REPORT_S` seconds, and after the startup timeout it gives up with one line and a hint (exit 3).
 
 Whatever the file says, shared memory is off (honest byte counts) and the link lease is 1 s, so a killed or
 frozen peer is noticed fast. A bad flag or variable ends the process with one line naming it (exit 2).
@@ -27,6 +35,7 @@ import os
 import queue
 import re
 import signal
+import socket
 import sys
 import threading
 import time
@@ -37,6 +46,11 @@ from .command_line import OneLineParser
 from .keys import validate_run_id
 
 ZENOH_MODES = ("peer", "client", "router")
+DEFAULT_MODE = "client"
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"  # a client's router when none is named; `cpod router` listens here
+STARTUP_TIMEOUT_S = 30.0  # default: how long a service waits for the router and its peers [s]
+WAIT_REPORT_S = 5.0  # while waiting, a service says what for this often [s]
+RETRY_S = 0.5  # between two attempts to reach the router [s]
 LEASE_MS = 1000  # transport/link/tx/lease: a silent peer is dropped after this long [ms]
 ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9-]*/[^\s,]+$")
 USER_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")  # a Zenoh user name (the router's dictionary is user:password lines)
@@ -117,8 +131,10 @@ def add_transport_args(p: argparse.ArgumentParser, run: bool = True) -> None:
     """The transport flags; ``run``: also the run's own (``--run-id``, ``--scenario``, ``--seed``), which a
     router, serving every run at once, has no use for."""
     g = p.add_argument_group("transport (each flag also reads a CPOD_* environment variable)")
-    g.add_argument("--mode", default=None, help="Zenoh mode: peer, client or router [CPOD_MODE, default peer]")
-    g.add_argument("--connect", nargs="+", default=None, metavar="ENDPOINT", help="endpoints to connect to [CPOD_CONNECT]")
+    g.add_argument("--mode", default=None, help=f"Zenoh mode: peer, client or router [CPOD_MODE, default {DEFAULT_MODE}]")
+    g.add_argument("--connect", nargs="+", default=None, metavar="ENDPOINT",
+                   help=f"endpoints to connect to [CPOD_CONNECT; default for a client without --config: "
+                        f"{DEFAULT_ROUTER}]" if run else "endpoints to connect to [CPOD_CONNECT]")
     g.add_argument("--listen", nargs="+", default=None, metavar="ENDPOINT", help="endpoints to listen on [CPOD_LISTEN]")
     g.add_argument("--config", default=None, metavar="FILE", help="a Zenoh JSON5 config file [CPOD_CONFIG]")
     g.add_argument("--multicast-scouting", action="store_true", default=None,
@@ -134,6 +150,9 @@ def add_transport_args(p: argparse.ArgumentParser, run: bool = True) -> None:
     r.add_argument("--run-id", default=None, help="run id: keys live under cpod/<run_id> [CPOD_RUN_ID, default 'default']")
     r.add_argument("--scenario", default=None, help="scenario name or TOML path [CPOD_SCENARIO, default t_junction]")
     r.add_argument("--seed", default=None, help="trial seed [CPOD_SEED, default 0]")
+    r.add_argument("--startup-timeout-s", default=None,
+                   help=f"how long to wait for the router and the peers before giving up [CPOD_STARTUP_TIMEOUT_S, "
+                        f"default {STARTUP_TIMEOUT_S:g}]")
 
 
 def add_clock_args(p: argparse.ArgumentParser) -> None:
@@ -169,7 +188,7 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
     def pick(attr, env, default):
         return flag_or_env(args, attr, env, default)
 
-    mode, where = pick("mode", "CPOD_MODE", "peer")
+    mode, where = pick("mode", "CPOD_MODE", DEFAULT_MODE)
     if mode not in ZENOH_MODES:
         raise UsageError(f"{where}: invalid Zenoh mode {mode!r} (choose from {', '.join(ZENOH_MODES)})")
     args.mode = mode
@@ -189,6 +208,9 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
     args.user, args.password = _auth(args)
     if not hasattr(args, "seed"):  # a router: no run of its own
         return args
+    if args.mode == "client" and not args.connect and not args.config:
+        args.connect = [DEFAULT_ROUTER]
+    args.startup_timeout_s = seconds_arg(args, "startup_timeout_s", "CPOD_STARTUP_TIMEOUT_S", repr(STARTUP_TIMEOUT_S))
     run_id, where = pick("run_id", "CPOD_RUN_ID", "default")
     try:
         args.run_id = validate_run_id(run_id)
@@ -275,19 +297,121 @@ def zenoh_config(args: argparse.Namespace):
     return conf
 
 
-def open_session(args: argparse.Namespace, prog: str = "cpod"):
-    """The service's Zenoh session; when Zenoh refuses it (no router at --connect, a wrong login), the process
-    ends with one line saying so (exit 3), not a traceback."""
+class Startup:
+    """A service's start, before its own loop runs: the startup deadline, a stop on SIGTERM or SIGINT (until
+    the service installs its own handlers), and a line every :data:`WAIT_REPORT_S` saying what it waits for."""
+
+    def __init__(self, prog: str, timeout_s: float):
+        self.prog, self.timeout_s = prog, timeout_s
+        self.t0 = time.monotonic()
+        self.deadline = self.t0 + timeout_s
+        self.stopping = threading.Event()
+        self._report_at = self.t0 + WAIT_REPORT_S
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.stopping.set())
+
+    def left(self) -> float:
+        return max(0.0, self.deadline - time.monotonic())
+
+    def waiting(self, what: str) -> None:
+        """Say what the service waits for, at most once every WAIT_REPORT_S."""
+        now = time.monotonic()
+        if now >= self._report_at:
+            log(self.prog, f"waiting for {what} ({now - self.t0:.0f} s of {self.timeout_s:g} s)")
+            self._report_at = now + WAIT_REPORT_S
+
+    def pause(self, seconds: float) -> bool:
+        """Sleep up to ``seconds`` (never past the deadline); False once stopped."""
+        return not self.stopping.wait(min(seconds, self.left()))
+
+    def give_up(self, problem: str, hint: str) -> None:
+        print(f"{self.prog}: error: {problem}; {hint}", file=sys.stderr, flush=True)
+        sys.exit(EXIT_STARTUP)
+
+
+def _listening(endpoints: Iterable[str]) -> bool:
+    """Whether something accepts TCP connections at one of these tcp/HOST:PORT endpoints."""
+    for e in endpoints:
+        proto, _, addr = e.partition("/")
+        host, _, port = addr.rpartition(":")
+        if proto != "tcp" or not port.isdigit():
+            continue
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
+                return True
+        except OSError:
+            continue
+    return False
+
+
+def open_session(args: argparse.Namespace, prog: str = "cpod", startup: Startup | None = None):
+    """The service's Zenoh session, or one line saying why not (exit 3), never a traceback.
+
+    A client whose router does not listen yet is retried until the startup timeout, saying so every
+    WAIT_REPORT_S; when something listens and Zenoh still refuses (a wrong login), it fails at once."""
     import zenoh
 
     try:
-        return zenoh.open(zenoh_config(args))
-    except zenoh.ZError as e:
-        where = f" --connect {','.join(args.connect)}" if getattr(args, "connect", None) else ""
-        login = f" as user {args.user!r}" if getattr(args, "user", None) else ""
-        print(f"{prog}: error: cannot open a Zenoh session{where}{login}: {str(e).splitlines()[0][:200]}",
-              file=sys.stderr)
-        sys.exit(EXIT_STARTUP)
+        conf = zenoh_config(args)
+    except UsageError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        sys.exit(EXIT_USAGE)
+    connect = list(getattr(args, "connect", None) or [])
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as e:
+            problem = re.sub(r"\s+at /\S+$", "", str(e).splitlines()[0].strip())[:200]  # not Zenoh's source line
+        if (startup is None or args.mode != "client" or not connect or _listening(connect)
+                or startup.left() <= 0):
+            break
+        startup.waiting(f"the Zenoh router at {', '.join(connect)}")
+        if not startup.pause(RETRY_S):
+            sys.exit(0)  # stopped while waiting
+    where = f" --connect {','.join(connect)}" if connect else ""
+    login = f" as user {args.user!r}" if getattr(args, "user", None) else ""
+    hint = ""
+    if args.mode == "client" and connect and not _listening(connect):
+        hint = (f" (nothing listens there{f' after {startup.timeout_s:g} s' if startup else ''}: start a router, "
+                f"e.g. `cpod router`, or point --connect / CPOD_CONNECT at one)")
+    print(f"{prog}: error: cannot open a Zenoh session{where}{login}: {problem}{hint}", file=sys.stderr)
+    sys.exit(EXIT_STARTUP)
+
+
+def await_token(session, key: str, startup: Startup, what: str, hint: str) -> None:
+    """Until the liveliness token ``key`` is there (a liveliness query answers it), saying so every few seconds;
+    after the startup timeout, give up with ``hint`` (exit 3); exit 0 when stopped while waiting."""
+    while True:
+        if any(r.ok is not None for r in session.liveliness().get(key, timeout=min(1.0, max(startup.left(), 0.05)))):
+            return
+        if startup.stopping.is_set():
+            sys.exit(0)
+        if startup.left() <= 0:
+            startup.give_up(f"{what} did not come up within {startup.timeout_s:g} s ({key})", hint)
+        startup.waiting(what)
+        startup.pause(0.2)
+
+
+def declare_answer(session, key: str, answer: Callable[[bytes], bytes]):
+    """A queryable on ``key``: each query's payload goes to ``answer``, whose bytes are the reply. It runs on
+    Zenoh's thread: keep it short, and it must not raise (an error is swallowed, the query gets no reply)."""
+    def on_query(query):
+        try:
+            data = query.payload.to_bytes() if query.payload is not None else b""
+            query.reply(key, answer(data))
+        except Exception:
+            pass
+
+    return session.declare_queryable(key, on_query)
+
+
+def ask(session, key: str, payload: bytes, timeout_s: float) -> list[bytes]:
+    """Query ``key`` with ``payload``; the payloads of the replies that came within ``timeout_s``."""
+    out = []
+    for reply in session.get(key, payload=payload, timeout=timeout_s):
+        if reply.ok is not None:
+            out.append(reply.ok.payload.to_bytes())
+    return out
 
 
 def close_session(session, declared=()) -> None:

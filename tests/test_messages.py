@@ -17,7 +17,7 @@ from cpod_common import messages as m
 from cpod_common.messages import (
     ACC_ACTIONS, CPOD_ACTIONS, INTENTIONS, MAX_ITEMS, MAX_PAYLOAD, SCHEMA_VERSION,
     Control, Decision, GroundTruth, LinkStats, MessageError, ObjectState, OwnState,
-    PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth,
+    PlannerStats, RunManifest, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth,
     decode, decode_as, encode, tick_out_of_order, validate,
 )
 
@@ -83,6 +83,8 @@ SAMPLES = [
     vtruth("veh2", role="crossing", intention="AGGRESSIVE"),
     GroundTruth(tick=1, t=0.1, vehicles=(vtruth(), vtruth("veh2")), collisions=(("ego", "veh2"),)),
     GroundTruth(tick=2, t=0.2, vehicles=(), collisions=()),
+    RunManifest(service="iov", vehicle="hidden", run_id="r1", scenario="t_junction", scenario_sha256="ab" * 32,
+                seed=3, clock="realtime", dt_s=0.1, versions={"cpod": "0.1.0", "messages": "1"}),
 ]
 
 
@@ -462,7 +464,7 @@ def test_wrong_types_nan_inf_in_every_field(msg):
 def test_missing_and_extra_fields(msg):
     tree = wire_of(msg)
     kind = tree["kind"]
-    struct_paths = [()] + [p for p, v in nodes(tree) if isinstance(v, dict) and p[-1] != "beliefs"]
+    struct_paths = [()] + [p for p, v in nodes(tree) if isinstance(v, dict) and p[-1] not in ("beliefs", "versions")]  # maps, not structs
     for sp in struct_paths:
         node = tree
         for seg in sp:

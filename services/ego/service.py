@@ -15,7 +15,9 @@ from cpod_common import signing
 from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_args, close_recording, open_recording,
                                    recording_options)
 from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
-from cpod_common.transport import log, open_session, out_dir, parse_or_exit
+from cpod_common.keys import Keys
+from cpod_common.run_manifest import agree_with_world, manifest_of
+from cpod_common.transport import BRIDGE_ID, Startup, await_token, log, open_session, out_dir, parse_or_exit
 from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial
 
 SERVICE = "ego"
@@ -53,8 +55,15 @@ def main(argv=None) -> int:
     if rec is not None:
         agent = RecordedAgent(agent, EgoRecording(rec, scenario))
     keyring = signing.service_keyring("cpod-ego", args, scenario, scenario.ego.id)
-    # session, wiring
-    session = open_session(args, "cpod-ego")
+    # session, the run's manifest, wiring
+    startup = Startup("cpod-ego", args.startup_timeout_s)
+    session = open_session(args, "cpod-ego", startup)
+    agree_with_world(session, manifest_of(SERVICE, scenario.ego.id, args, scenario), startup, "cpod-ego",
+                     args.connect)
+    # the bridge's token, before this vehicle's: it has then seen the bridge's subscriptions (the bridge declares
+    # them first), so its Control of tick 0 reaches the bridge too
+    await_token(session, Keys(args.run_id).alive("v2v_bridge", BRIDGE_ID), startup, "the V2V bridge",
+                f"start cpod-v2v-bridge with --run-id {args.run_id}")
     node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)
     # loop
     try:
@@ -65,7 +74,9 @@ def main(argv=None) -> int:
             tmp = out / (EGO_REPORT + ".tmp")
             tmp.write_text(json.dumps({**node.report(), "mode": mode, "ticks": node.done_tick}))
             tmp.replace(out / EGO_REPORT)  # the world polls for the file: it appears whole
-        elif node.done_tick is None:
+        if node.done_tick is not None:
+            node.linger()
+        else:
             log(SERVICE, "stopped before the end of the run")
         return code
     finally:

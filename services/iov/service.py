@@ -8,7 +8,12 @@ Each tick k:
    tick k (if the link delivered any) have arrived before it;
 4. the agent acts on the frame and the newest V2V maps; the subscriptions follow ``agent.v2v_sources()``
    (declared or undeclared *before* the Control goes out); then the Control k is published.
-The run ends on the world's Tick with ``done``.
+The run ends on the world's Tick with ``done``; the vehicle then stays until the world has gone (at most
+:data:`AFTER_RUN_S`), so that the world, which writes the results, is the first process of a run to end.
+
+Before its liveliness token, a vehicle asks the world for the run's manifest (cpod_common.run_manifest) and
+refuses to run a different trial (exit 2), then waits for the bridge's token; while it waits it says for
+what, and after the startup timeout it gives up (exit 3), as it does when the world goes away before tick 0.
 
 Every vehicle watches the liveliness of the connected vehicles and of the bridge (docs/faults.md). A source
 whose token goes away mid-run is *lost*: the vehicle waits for its link reports no more, drops its
@@ -28,17 +33,19 @@ from typing import Callable
 
 from cpod_common import scenarios, signing
 from cpod_common.keys import Keys
+from cpod_common.run_manifest import agree_with_world, manifest_of
 from cpod_common.messages import (LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as, encode,
                                   tick_out_of_order)
 from cpod_common.rejections import Rejections
 from cpod_common.service_agents import AgentUnavailable, make_agent
-from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
-                                   close_session, install_stop_signals, is_put, log, monotonic, open_session,
-                                   out_dir, parse_or_exit, payload)
+from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_clock_args,
+                                   add_transport_args, await_token, close_session, install_stop_signals, is_put, log,
+                                   monotonic, open_session, out_dir, parse_or_exit, payload)
 
 SERVICE = "iov"
 KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "map": "rx", "raw": "raw", "alive": "alive"}
 REALTIME_WAIT_SHARE = 0.3  # realtime: wait at most this share of a tick for the bridge [dt]
+AFTER_RUN_S = 30.0  # after the run, a vehicle waits at most this long for the world to go [s]
 
 
 def bench_raw_key(keys: Keys, src: str) -> str:
@@ -85,6 +92,7 @@ class VehicleNode:
         self.latency_probe = latency_probe
         self.latency: dict[str, list] = {"tx": [], "rx": [], "raw": []}  # (src, seq, monotonic s)
         self.peers: set[str] = set()  # connected vehicles and the bridge, seen alive
+        self.world_alive = False  # the world's liveliness token is there
         self.lost: dict[str, dict] = {}  # the ones gone since: id -> {service, tick, monotonic, time}
         # wiring: publishers and subscribers first, the liveliness token last (peers see it after them)
         self.control_pub = session.declare_publisher(keys.control(vid))
@@ -190,6 +198,9 @@ class VehicleNode:
         except ValueError as e:
             self.rejected.add("alive", "invalid", str(e))
             return
+        if service == "world":
+            self.world_alive = is_put(sample)
+            return
         if vid not in self.connected_ids and not (service == "v2v_bridge" and vid == BRIDGE_ID):
             return
         if is_put(sample):
@@ -279,6 +290,7 @@ class VehicleNode:
         self.control_pub.put(encode(control))
 
     def run(self) -> int:
+        world_seen = False
         while not self.stopping.is_set():
             if self.next_frame is not None:
                 frame, self.next_frame = self.next_frame, None
@@ -287,9 +299,25 @@ class VehicleNode:
                 continue
             if self.done_tick is not None:
                 return 0
+            world_seen |= self.world_alive
+            if world_seen and not self.world_alive and self.world_tick < 0:
+                print(f"cpod-{self.service}: error: {self.vid}: the world went away before the run started",
+                      file=sys.stderr, flush=True)
+                return EXIT_STARTUP
             ev = self.inbox.get(None)
             self.handle(ev)
         return 0
+
+    def linger(self, timeout_s: float = AFTER_RUN_S) -> None:
+        """After the run, stay until the world's token goes (it is the last to end: compose ends on its exit),
+        handling only liveliness; at most ``timeout_s``."""
+        deadline = monotonic() + timeout_s
+        while self.world_alive and not self.stopping.is_set():
+            ev = self.inbox.get(deadline - monotonic())
+            if ev is None:
+                return
+            if ev[0] == "alive":
+                self.handle(ev)
 
     def report(self) -> dict:
         return {"vehicle": self.vid, "v2v_bytes": self.v2v_bytes, "v2v_messages": self.v2v_messages,
@@ -354,14 +382,22 @@ def main(argv=None) -> int:
         print(f"cpod-iov: error: {e}", file=sys.stderr)
         return 2
     keyring = signing.service_keyring("cpod-iov", args, scenario, args.vehicle)
-    # session, wiring
-    session = open_session(args, "cpod-iov")
+    # session, the run's manifest, wiring
+    startup = Startup("cpod-iov", args.startup_timeout_s)
+    session = open_session(args, "cpod-iov", startup)
+    agree_with_world(session, manifest_of(SERVICE, args.vehicle, args, scenario), startup, "cpod-iov",
+                     args.connect)
+    # the bridge's token, before this vehicle's: it has then seen the bridge's subscriptions (the bridge declares
+    # them first), so its Control of tick 0 reaches the bridge too
+    await_token(session, Keys(args.run_id).alive("v2v_bridge", BRIDGE_ID), startup, "the V2V bridge",
+                f"start cpod-v2v-bridge with --run-id {args.run_id}")
     node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)
     # loop, shutdown
     try:
         code = node.run()
         if node.done_tick is not None:  # what it rejected, for the world's results.json
             write_report(out_dir(args), f"iov-{node.vid}.json", {"vehicle": node.vid, "rejected": node.rejected.as_dict()})
+            node.linger()
         return code
     finally:
         node.write_latency(out_dir(args))

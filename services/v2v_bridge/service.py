@@ -17,6 +17,10 @@ encoded at the source. Per tick k, in two phases (docs/services.md, "Lockstep an
 A vehicle whose liveliness token goes away mid-run is *gone* (docs/faults.md): the bridge waits for
 neither its Control nor its map any more, and its links as a source close (no more reports for them).
 
+It announces itself (its liveliness token) as soon as it is wired, and says every few seconds which
+vehicles it still waits for before tick 0. Like a vehicle, it first agrees with the world's run manifest,
+and after the run stays until the world has gone.
+
 Range uses the true positions of the tick (``world/truth``), exactly as the in-process Simulation does; the
 bridge stands for the radio channel, which is part of the environment. No vehicle reads the truth.
 """
@@ -34,17 +38,19 @@ from cpod_common.link_model import Link, link_rng
 from cpod_common.messages import (Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode,
                                   tick_out_of_order)
 from cpod_common.rejections import Rejections
+from cpod_common.run_manifest import agree_with_world, manifest_of
 from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
-from cpod_common.transport import (BRIDGE_ID, Inbox, ServiceParser, add_clock_args, add_transport_args,
-                                   close_session, install_stop_signals, is_put, log, monotonic, open_session,
-                                   out_dir, parse_or_exit, payload)
+from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup,
+                                   add_clock_args, add_transport_args, close_session, install_stop_signals, is_put,
+                                   log, missing_text, monotonic, open_session, out_dir, parse_or_exit, payload)
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
 KEY_KINDS = {"map": "tx", "truth": "truth", "control": "control", "tick": "tick", "alive": "alive"}
 REALTIME_WAIT_SHARE = 0.3  # realtime: wait at most this share of a tick for late maps [dt]
 VEHICLE_SERVICES = ("ego", "iov")
+AFTER_RUN_S = 30.0  # after the run, the bridge waits at most this long for the world to go [s]
 
 
 class Bridge:
@@ -63,6 +69,7 @@ class Bridge:
                       for s in self.sources for d in self.ids if d != s}
         # state
         self.alive: set[str] = set()
+        self.world_alive = False
         self.settled = -1  # the newest tick whose link state is settled
         self.delivered = -1
         self.open: set[tuple[str, str]] = set()  # (src, dst) links open for the settled tick
@@ -89,7 +96,7 @@ class Bridge:
                      session.declare_subscriber(keys.control_all(), self.inbox.handler("control")),
                      session.liveliness().declare_subscriber(keys.alive_all(), self.inbox.handler("alive"),
                                                              history=True)]
-        self.token = None  # declared once every vehicle is seen and tick 0 is settled
+        self.token = session.liveliness().declare_token(keys.alive(SERVICE, BRIDGE_ID))
 
     # ------------------------------------------------------------------ events
     def handle(self, ev) -> None:
@@ -107,6 +114,8 @@ class Bridge:
                 self.on_tick(decode_as(payload(value), Tick))
             elif kind == "alive":
                 service, vid = self.keys.parse_alive(value.key_expr)
+                if service == "world":
+                    self.world_alive = is_put(value)
                 if service in VEHICLE_SERVICES:
                     (self.alive.add if is_put(value) else self.alive.discard)(vid)
         except MessageError as e:
@@ -250,8 +259,6 @@ class Bridge:
                     continue
             elif self.settle_ready(self.settled + 1):
                 self.settle(self.settled + 1)
-                if self.token is None:
-                    self.token = self.session.liveliness().declare_token(self.keys.alive(SERVICE, BRIDGE_ID))
                 continue
             return False
 
@@ -264,13 +271,36 @@ class Bridge:
         return None if since is None else max(0.0, since + self.wait_s - monotonic()) + 1e-3
 
     def run(self) -> int:
+        world_seen, report_at = False, monotonic() + WAIT_REPORT_S
         while not self.stopping.is_set():
-            ev = self.inbox.get(self.next_timeout())
+            timeout = self.next_timeout()
+            if self.settled < 0:  # before tick 0: say which vehicles it waits for
+                timeout = max(0.0, report_at - monotonic())
+            ev = self.inbox.get(timeout)
             if ev is not None:
                 self.handle(ev)
             if self.progress():
                 return 0
+            world_seen |= self.world_alive
+            if self.settled < 0 and world_seen and not self.world_alive:
+                print("cpod-v2v-bridge: error: the world went away before the run started", file=sys.stderr,
+                      flush=True)
+                return EXIT_STARTUP
+            if self.settled < 0 and monotonic() >= report_at:
+                missing = {("ego" if v == self.scenario.ego.id else "iov", v) for v in set(self.ids) - self.alive}
+                log(SERVICE, f"waiting for {missing_text(missing)} before tick 0")
+                report_at = monotonic() + WAIT_REPORT_S
         return 0
+
+    def linger(self, timeout_s: float = AFTER_RUN_S) -> None:
+        """After the run, stay until the world's token goes (the world is the last to end), at most ``timeout_s``."""
+        deadline = monotonic() + timeout_s
+        while self.world_alive and not self.stopping.is_set():
+            ev = self.inbox.get(deadline - monotonic())
+            if ev is None:
+                return
+            if ev[0] == "alive":
+                self.handle(ev)
 
     def close(self) -> None:
         close_session(self.session, list(self.tx_subs.values()) + self.subs)
@@ -299,8 +329,11 @@ def main(argv=None) -> int:
     keyring = signing.service_keyring("cpod-v2v-bridge", args, scenario, None)
     record, connect = recording_options(args)
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
-    # session, wiring
-    session = open_session(args, "cpod-v2v-bridge")
+    # session, the run's manifest, wiring
+    startup = Startup("cpod-v2v-bridge", args.startup_timeout_s)
+    session = open_session(args, "cpod-v2v-bridge", startup)
+    agree_with_world(session, manifest_of(SERVICE, BRIDGE_ID, args, scenario), startup, "cpod-v2v-bridge",
+                     args.connect)
     bridge = Bridge(args, session, scenario, rec, keyring=keyring)
     # loop, shutdown
     try:
@@ -310,6 +343,8 @@ def main(argv=None) -> int:
             tmp = out / (BRIDGE_REPORT + ".tmp")
             tmp.write_text(json.dumps({"rejected": bridge.rejected.as_dict()}))
             tmp.replace(out / BRIDGE_REPORT)
+        if bridge.done_tick is not None:
+            bridge.linger()
         return code
     finally:
         bridge.close()

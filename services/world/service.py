@@ -1,8 +1,10 @@
 """The world service (``cpod-world``): clock, kinematics, sensors, ground truth and metrics.
 
 It runs :class:`~cpod_common.world.World` and :class:`~cpod_common.metrics.RunRecorder` exactly as the
-in-process :class:`~cpod_common.simulation.Simulation` does. Before tick 0 it waits until every vehicle of
-the scenario and the bridge hold their liveliness tokens. Each tick k it puts the Tick, the ground truth and
+in-process :class:`~cpod_common.simulation.Simulation` does. It answers on ``world/manifest`` with the run's
+manifest (cpod_common.run_manifest), logging every service that asks with another one (it refuses to run).
+Before tick 0 it waits until every vehicle of the scenario and the bridge hold their liveliness tokens,
+saying every few seconds which are missing; after the startup timeout it names them, with a hint, and exits 3. Each tick k it puts the Tick, the ground truth and
 every SensorFrame, then collects the Controls of tick k:
 
 - ``lockstep``: until every vehicle's Control k is in, or ``--tick-timeout-s``; a late vehicle's command is
@@ -29,16 +31,18 @@ from pathlib import Path
 from cpod_common import scenarios
 from cpod_common.keys import Keys
 from cpod_common.launcher import RunLog, finite_or_null
-from cpod_common.messages import Control, Decision, LinkStats, MessageError, Tick, decode_as, encode
+from cpod_common.messages import Control, Decision, LinkStats, MessageError, RunManifest, Tick, decode_as, encode
 from cpod_common.metrics import RunRecorder
 from cpod_common.rejections import Rejections, summary as rejected_summary
+from cpod_common.run_manifest import as_dict, describe, differences, manifest_of
 from cpod_common.recording import (WorldRecording, add_recording_args, blueprint, close_recording, log_event,
                                    open_recording, recording_options, set_time)
 from cpod_common.sensing import visibility
 from cpod_common.simulation import iov_of
-from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, UsageError, add_clock_args,
-                                   add_transport_args, close_session, install_stop_signals, is_put, log,
-                                   missing_text, monotonic, open_session, out_dir, parse_or_exit, payload, seconds_arg)
+from cpod_common.transport import (BRIDGE_ID, DEFAULT_ROUTER, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup, UsageError,
+                                   add_clock_args, add_transport_args, close_session, declare_answer,
+                                   install_stop_signals, is_put, log, monotonic, open_session, out_dir,
+                                   parse_or_exit, payload, seconds_arg)
 from cpod_common.world import World
 
 SERVICE = "world"
@@ -96,6 +100,9 @@ class WorldNode:
                      session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats")),
                      session.liveliness().declare_subscriber(keys.alive_all(), self.inbox.handler("alive"),
                                                              history=True)]
+        self.manifest = manifest_of(SERVICE, SERVICE, args, scenario)
+        self.refused: dict[str, str] = {}  # service/vehicle -> how its manifest differs from the run's
+        self.manifest_answer = declare_answer(session, keys.manifest(), self.answer_manifest)
         self.token = session.liveliness().declare_token(keys.alive(SERVICE, SERVICE))
         # recording (Rerun): the scene, Fig. 5's series and the events; this process sends the one blueprint
         record, connect = recording_options(args)
@@ -105,10 +112,32 @@ class WorldNode:
         links = [(s, d) for s in self.sources for d in self.world.ids if d != s]
         self.recording = WorldRecording(self.rec, scenario, links) if self.rec is not None else None
 
+    def answer_manifest(self, data: bytes) -> bytes:
+        """On Zenoh's thread: the run's manifest for whoever asks; an asker whose own differs is queued."""
+        try:
+            theirs = decode_as(data, RunManifest)
+        except MessageError as e:
+            self.inbox.put("manifest_bad", str(e))
+        else:
+            diffs = differences(self.manifest, theirs)
+            if diffs:
+                who = f"{theirs.service}/{theirs.vehicle}"
+                self.inbox.put("refused", (who, describe(diffs, "world", who)))
+        return encode(self.manifest)
+
     # ------------------------------------------------------------------ events
     def handle(self, ev) -> None:
         kind, value = ev
         if kind == "stop":
+            return
+        if kind == "refused":
+            who, text = value
+            if self.refused.get(who) != text:
+                log(SERVICE, f"{who} refuses this run: its manifest differs: {text}")
+            self.refused[who] = text
+            return
+        if kind == "manifest_bad":
+            self.rejected.error("manifest", MessageError(value))
             return
         try:
             if kind == "control":
@@ -196,9 +225,19 @@ class WorldNode:
         return self.inbox.pump_until(ready, deadline, self.handle, self.stopping)
 
     # ------------------------------------------------------------------ the run
-    def wait_for_peers(self, timeout_s: float) -> set[tuple[str, str]]:
-        self.wait_for(lambda: self.need <= self.alive, monotonic() + timeout_s)
+    def wait_for_peers(self, startup: Startup) -> set[tuple[str, str]]:
+        """Until every service of the run is up, saying every few seconds which are not; the missing ones."""
+        while not self.stopping.is_set() and startup.left() > 0:
+            if self.wait_for(lambda: self.need <= self.alive, monotonic() + min(startup.left(), WAIT_REPORT_S)):
+                break
+            if not self.stopping.is_set():
+                startup.waiting(self.missing_text(self.need - self.alive))
         return self.need - self.alive
+
+    def missing_text(self, missing) -> str:
+        """The missing services, each with how its manifest differs when it asked with another one."""
+        return ", ".join(f"{s}/{v}" + (f" (it refused: {self.refused[f'{s}/{v}']})" if f"{s}/{v}" in self.refused
+                                       else "") for s, v in sorted(missing))
 
     def publish_tick(self, frames):
         w = self.world
@@ -377,6 +416,7 @@ class WorldNode:
             v2v_bytes_ego=(ego or {}).get("v2v_bytes"), end_reason=self.end_reason(interrupted), partial=partial,
             events=self.events, lost=self.lost, error=self.error,
             extra={"engine": "distributed", "clock": self.args.clock, "run_id": self.args.run_id,
+                   "manifest": as_dict(self.manifest),
                    "interrupted": interrupted, "sim_s": sim_s,
                    "wall_s": round(wall, 3) if wall else None,
                    "realtime_factor": round(sim_s / wall, 2) if wall else None,
@@ -385,7 +425,7 @@ class WorldNode:
                    "stale_controls": self.stale_controls, "rejected": self.rejected_entry(ego, wait=not partial)})
 
     def close(self) -> None:
-        close_session(self.session, self.subs)
+        close_session(self.session, self.subs + [self.manifest_answer])
         close_recording(self.rec)
 
 
@@ -394,8 +434,6 @@ def build_parser():
     add_transport_args(p)
     add_clock_args(p)
     p.add_argument("--out", type=Path, default=None, help="run folder for results.json [CPOD_OUT, default runs/<run_id>]")
-    p.add_argument("--startup-timeout-s", default=None,
-                   help="how long to wait for every service before tick 0 [CPOD_STARTUP_TIMEOUT_S, default 30]")
     p.add_argument("--start-delay-s", default=None,
                    help="once every service is up, wait this long before tick 0: time for a viewer or an attached "
                         "tool (cpod_common.hostile) to connect [CPOD_START_DELAY_S, default 0]")
@@ -408,7 +446,6 @@ def main(argv=None) -> int:
     # config
     args = parse_or_exit(build_parser(), argv)
     try:
-        startup = seconds_arg(args, "startup_timeout_s", "CPOD_STARTUP_TIMEOUT_S", "30")
         delay = seconds_arg(args, "start_delay_s", "CPOD_START_DELAY_S", "0", positive=False)
     except UsageError as e:
         print(f"cpod-world: error: {e}", file=sys.stderr)
@@ -421,15 +458,19 @@ def main(argv=None) -> int:
         return 2
     trial = scenario.draw(args.seed)
     # session, wiring
-    session = open_session(args, "cpod-world")
+    startup = Startup("cpod-world", args.startup_timeout_s)
+    session = open_session(args, "cpod-world", startup)
     node = WorldNode(args, session, scenario, trial, out)
     try:
         missing = node.wait_for_peers(startup)
         if node.stopping.is_set():
             return 0
         if missing:
-            print(f"cpod-world: error: after {startup:g} s these services are not up: {missing_text(missing)}",
-                  file=sys.stderr)
+            where = (f"the same Zenoh router (by default every service is a client of {DEFAULT_ROUTER}: `cpod router` "
+                     f"starts one; the README has the recipe)" if args.mode == "client" else
+                     "a Zenoh network that reaches this world (give each one --connect to it)")
+            print(f"cpod-world: error: after {startup.timeout_s:g} s these services are not up: "
+                  f"{node.missing_text(missing)}; start each with --run-id {args.run_id} on {where}", file=sys.stderr)
             node.finish()
             return EXIT_STARTUP
         if delay > 0 and not node.wait_for(lambda: False, monotonic() + delay) and node.stopping.is_set():

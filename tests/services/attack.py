@@ -11,7 +11,7 @@ MODE = "cpod" if EGO_AGENT_ERROR is None else "probe-schedule"  # the ego listen
 SEED = 1
 START_DELAY_S = 10.0  # the world waits this long before tick 0, so the attack is on from the first ticks
 # fields that differ between any two runs, or that an attack changes by design
-ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
+ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "manifest", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
                "stale_controls", "rejected"}
 
 

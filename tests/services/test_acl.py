@@ -170,8 +170,11 @@ def _probe_forge(port: int, keys) -> dict:
             sub("ego", "sensors/ego", s["ego"], keys.sensors("ego")),
             sub("ego", "tick", s["ego"], keys.tick()),
             sub("ego", "rx/ego/iov", s["ego"], keys.v2v_rx("ego", "iov")),
+            # history: the tokens already there too, as the world's own subscriber takes them. Without it, a token
+            # the router took before this declaration reached it was never delivered (seen once, under load)
             s["world"].liveliness().declare_subscriber(
-                keys.alive_all(), lambda smp: got["world"]["alive"].append(str(smp.key_expr).split("/", 2)[2]))]
+                keys.alive_all(), lambda smp: got["world"]["alive"].append(str(smp.key_expr).split("/", 2)[2]),
+                history=True)]
     forged = {"control/ego": keys.control("ego"), "decision/ego": keys.decision("ego"),
               "sensors/ego": keys.sensors("ego"), "tick": keys.tick(), "rx/ego/iov": keys.v2v_rx("ego", "iov"),
               "tx/hidden": keys.v2v_tx("hidden")}

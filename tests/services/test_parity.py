@@ -5,7 +5,7 @@ import pytest
 
 from .support import EGO_AGENT_ERROR, strip_wall
 
-ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
+ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "manifest", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
                "world_bad_messages", "stale_controls", "rejected"}
 CASES = [("t_junction", "probe-schedule"), ("single_lane", "probe-schedule"), ("t_junction", "driver")]
 if EGO_AGENT_ERROR is None:

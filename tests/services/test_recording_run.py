@@ -10,7 +10,7 @@ from cpod_common import recording as R  # noqa: E402
 
 from .support import cpod, fast_scenario, needs_planner, run_id, strip_wall  # noqa: E402
 
-WALL_FIELDS = {"wall_s", "realtime_factor", "run_id", "decisions"}
+WALL_FIELDS = {"wall_s", "realtime_factor", "run_id", "manifest", "decisions"}
 
 
 def run(tmp_path, name, *extra):

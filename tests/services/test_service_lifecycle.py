@@ -20,8 +20,8 @@ SERVICES = {
 def test_starts_alone_and_stops_cleanly_on_sigterm(name, tmp_path):
     (port,) = free_ports(1)
     args = ["--listen", f"tcp/127.0.0.1:{port}"]
-    if name != "router":  # a router serves every run: it takes no run flags
-        args += ["--run-id", run_id(name), "--seed", "0"]
+    if name != "router":  # a router serves every run: it takes no run flags; a peer needs no router
+        args += ["--mode", "peer", "--run-id", run_id(name), "--seed", "0"]
     if name in ("world", "ego", "iov"):
         args += ["--out", str(tmp_path)]
     proc = subprocess.Popen([PY, *SERVICES[name], *args],
@@ -62,7 +62,7 @@ def test_iov_rejects_a_vehicle_that_is_not_an_obstacle():
 
 def test_world_names_the_services_missing_after_the_startup_timeout(tmp_path):
     (port,) = free_ports(1)
-    r = _run("-m", "services.world", "--run-id", run_id("lonely"), "--listen", f"tcp/127.0.0.1:{port}",
+    r = _run("-m", "services.world", "--mode", "peer", "--run-id", run_id("lonely"), "--listen", f"tcp/127.0.0.1:{port}",
              "--startup-timeout-s", "1", "--out", str(tmp_path), "--quiet")
     assert r.returncode == 3
     for missing in ("ego/ego", "iov/iov", "iov/hidden", "v2v_bridge/v2v_bridge"):
