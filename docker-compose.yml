@@ -1,12 +1,22 @@
 # The T-junction in real time, one container per service, around a Zenoh router.
-#   docker compose up --build        results land in ./runs/compose-t_junction/results.json
-# Every service runs the same command as `cpod run` starts locally; only the transport differs (client of
-# the router instead of peer to peer). The ego's decision mode follows CPOD_EGO_MODE (default: cpod once the
-# planner is there, else the driver model).
+#
+#   docker compose run --rm keygen                    # once: fresh V2V map keys in ./deploy/v2v-keys
+#   docker compose up --build --exit-code-from world  # the run; returns with the world's exit code
+#   docker compose down                               # remove the stopped containers and the network
+#
+# results land in ./runs/compose-t_junction/results.json. `--exit-code-from world` stops every container
+# (the router too) when the world exits: the world is the last service of a run to end (the others stay
+# until its liveliness token goes), so nothing is cut short.
+#
+# Every service runs the same command as `cpod run` starts locally; only the transport differs (a client of
+# the router instead of peers). The ego's decision mode follows CPOD_EGO_MODE (default: cpod).
+# One image, built once (by the world's build section) and used by every cpod service.
 #
 # The router logs every service in with its own Zenoh user and password and lets each one use only the keys
 # of its role (deploy/zenoh/router.json5; docs/deployment.md). The passwords in deploy/zenoh/ are demo
-# values: run `python deploy/zenoh/make_credentials.py` before deploying anywhere that matters.
+# values: run `python deploy/zenoh/make_credentials.py` before deploying anywhere that matters. The V2V map
+# keys are never derived from the run id here: every service is given CPOD_KEY_DIR, and one without keys
+# there stops with one line that says how to make them.
 name: cpod
 
 x-cpod-env: &cpod-env
@@ -18,15 +28,16 @@ x-cpod-env: &cpod-env
   CPOD_SEED: "0"
   CPOD_OUT: /app/runs/compose-t_junction
   CPOD_STARTUP_TIMEOUT_S: "60"
+  CPOD_KEY_DIR: /keys
 
 x-cpod-service: &cpod-service
-  build: .
-  image: cpod:latest
+  image: cpod:local
   depends_on:
     router:
-      condition: service_started
+      condition: service_healthy
   volumes:
     - ./runs:/app/runs
+    - ./deploy/v2v-keys:/keys:ro
   restart: "no"
 
 services:
@@ -40,10 +51,28 @@ services:
       - ./deploy/zenoh/credentials.txt:/etc/zenoh/cpod/credentials.txt:ro
     ports:
       - "7447:7447"
+    # healthy once something listens on 7447 (0x1D17): the image has a shell and grep but no network tool
+    healthcheck:
+      test: ["CMD-SHELL", "grep -qsE ':1D17 0+:0000 0A' /proc/net/tcp /proc/net/tcp6"]
+      interval: 1s
+      timeout: 2s
+      retries: 30
+      start_period: 1s
+    restart: "no"
+
+  # `docker compose run --rm keygen`: an Ed25519 key pair per connected vehicle, into ./deploy/v2v-keys
+  keygen:
+    image: cpod:local
+    build: .
+    profiles: ["setup"]
+    command: ["cpod", "keygen", "--scenario", "t_junction", "--out", "/keys", "--force"]
+    volumes:
+      - ./deploy/v2v-keys:/keys
     restart: "no"
 
   world:
     <<: *cpod-service
+    build: .
     command: ["python", "-m", "services.world"]
     environment:
       <<: *cpod-env

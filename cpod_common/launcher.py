@@ -148,7 +148,7 @@ def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode:
     (out / "endpoints.json").write_text(json.dumps(
         {"run_id": run_id, "scenario": scenario_arg, "seed": seed,
          "endpoints": {n: f"tcp/127.0.0.1:{p}" for n, p in zip(names, ports)}}, indent=2) + "\n")
-    keys = ["--key-dir", str(key_dir)]
+    keys = ["--key-dir", str(key_dir), "--after-world-s", "0"]  # the launcher waits for every child anyway
     specs = []
     for i, name in enumerate(names):
         net = ["--listen", f"tcp/127.0.0.1:{ports[i]}"]

@@ -253,7 +253,8 @@ def service_keyring(prog: str, args, scenario, me: str | None) -> KeyRing:
         ring = keyring_for(args, scenario, me)
     except KeyDirError as e:
         where = "--key-dir" if getattr(args, "key_dir", None) else KEY_DIR_ENV
-        print(f"{prog}: error: {where}: {e}", file=sys.stderr)
+        print(f"{prog}: error: {where}: {e} (make the keys with `cpod keygen --scenario {scenario.name} --out DIR`; "
+              f"in compose: `docker compose run --rm keygen`)", file=sys.stderr)
         sys.exit(2)
     if ring.insecure:
         log(prog, f"{me + ': ' if me else ''}INSECURE: no --key-dir or {KEY_DIR_ENV}: V2V map keys derived from "

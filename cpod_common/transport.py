@@ -155,6 +155,17 @@ def add_transport_args(p: argparse.ArgumentParser, run: bool = True) -> None:
                         f"default {STARTUP_TIMEOUT_S:g}]")
 
 
+AFTER_WORLD_S = 1.0  # default of --after-world-s [s]
+
+
+def add_after_world_arg(p: argparse.ArgumentParser) -> None:
+    """``--after-world-s``: how long a vehicle or the bridge stays once the world's token has gone."""
+    p.add_argument("--after-world-s", default=None,
+                   help=f"after the run, once the world's token has gone, stay this long before exiting, so that "
+                        f"the world's process ends first (a supervisor such as `docker compose up --exit-code-from "
+                        f"world` ends the run on it) [CPOD_AFTER_WORLD_S, default {AFTER_WORLD_S:g}; cpod run: 0]")
+
+
 def add_clock_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", default=None, help="lockstep or realtime [CPOD_CLOCK, default lockstep]")
     p.add_argument("--tick-timeout-s", default=None,
@@ -211,6 +222,8 @@ def resolve(args: argparse.Namespace) -> argparse.Namespace:
     if args.mode == "client" and not args.connect and not args.config:
         args.connect = [DEFAULT_ROUTER]
     args.startup_timeout_s = seconds_arg(args, "startup_timeout_s", "CPOD_STARTUP_TIMEOUT_S", repr(STARTUP_TIMEOUT_S))
+    if hasattr(args, "after_world_s"):
+        args.after_world_s = seconds_arg(args, "after_world_s", "CPOD_AFTER_WORLD_S", repr(AFTER_WORLD_S), positive=False)
     run_id, where = pick("run_id", "CPOD_RUN_ID", "default")
     try:
         args.run_id = validate_run_id(run_id)

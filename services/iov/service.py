@@ -38,9 +38,10 @@ from cpod_common.messages import (LinkStats, MessageError, SensingMap, SensorFra
                                   tick_out_of_order)
 from cpod_common.rejections import Rejections
 from cpod_common.service_agents import AgentUnavailable, make_agent
-from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_clock_args,
-                                   add_transport_args, await_token, close_session, install_stop_signals, is_put, log,
-                                   monotonic, open_session, out_dir, parse_or_exit, payload)
+from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_after_world_arg,
+                                   add_clock_args, add_transport_args, await_token, close_session,
+                                   install_stop_signals, is_put, log, monotonic, open_session, out_dir, parse_or_exit,
+                                   payload)
 
 SERVICE = "iov"
 KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "map": "rx", "raw": "raw", "alive": "alive"}
@@ -318,6 +319,8 @@ class VehicleNode:
                 return
             if ev[0] == "alive":
                 self.handle(ev)
+        if not self.world_alive:  # its token goes as its session closes: give its process the time to end
+            self.stopping.wait(self.args.after_world_s)
 
     def report(self) -> dict:
         return {"vehicle": self.vid, "v2v_bytes": self.v2v_bytes, "v2v_messages": self.v2v_messages,
@@ -342,6 +345,7 @@ def build_parser(prog: str = "cpod-iov", ego: bool = False) -> argparse.Argument
         p.add_argument("--vehicle", required=True, help="the vehicle id in the scenario (an obstacle vehicle)")
     p.add_argument("--out", type=Path, default=None, help="run folder for this process's reports [CPOD_OUT]")
     p.add_argument("--latency-probe", action="store_true", help="benchmark: also put maps on a raw key and log times")
+    add_after_world_arg(p)
     signing.add_key_dir_arg(p, signs=True)
     return p
 

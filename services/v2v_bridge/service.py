@@ -42,8 +42,9 @@ from cpod_common.run_manifest import agree_with_world, manifest_of
 from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup,
-                                   add_clock_args, add_transport_args, close_session, install_stop_signals, is_put,
-                                   log, missing_text, monotonic, open_session, out_dir, parse_or_exit, payload)
+                                   add_after_world_arg, add_clock_args, add_transport_args,
+                                   close_session, install_stop_signals, is_put, log, missing_text, monotonic,
+                                   open_session, out_dir, parse_or_exit, payload)
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
@@ -301,6 +302,8 @@ class Bridge:
                 return
             if ev[0] == "alive":
                 self.handle(ev)
+        if not self.world_alive:  # its token goes as its session closes: give its process the time to end
+            self.stopping.wait(self.args.after_world_s)
 
     def close(self) -> None:
         close_session(self.session, list(self.tx_subs.values()) + self.subs)
@@ -313,6 +316,7 @@ def build_parser():
     add_clock_args(p)
     p.add_argument("--out", type=Path, default=None, help="run folder for the recording and v2v_bridge.json [CPOD_OUT]")
     signing.add_key_dir_arg(p, signs=False)
+    add_after_world_arg(p)
     add_recording_args(p)
     return p
 

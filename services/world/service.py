@@ -425,8 +425,8 @@ class WorldNode:
                    "stale_controls": self.stale_controls, "rejected": self.rejected_entry(ego, wait=not partial)})
 
     def close(self) -> None:
+        close_recording(self.rec)  # first: the token goes with the session, and the others end when it goes
         close_session(self.session, self.subs + [self.manifest_answer])
-        close_recording(self.rec)
 
 
 def build_parser():
