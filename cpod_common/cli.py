@@ -27,6 +27,7 @@ from .command_line import OneLineParser, VersionAction
 from .keys import validate_run_id
 from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
                        recording_outcome)
+from .out_folder import OutFolderError, writable_folder
 from .transport import nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
@@ -90,7 +91,10 @@ def cmd_keygen(args) -> int:
         return 2
     connected = [v.id for v in scenario.vehicles if v.connected]
     try:
-        files = generate(connected, args.out, force=args.force)
+        files = generate(connected, writable_folder(args.out), force=args.force)
+    except OutFolderError as e:
+        print(f"cpod: error: {e}", file=sys.stderr)
+        return 2
     except KeyDirError as e:
         print(f"cpod: error: --out: {e}", file=sys.stderr)
         return 2
@@ -209,6 +213,11 @@ def cmd_run(args) -> int:
     mode = args.ego_mode or args.deprecated_mode or default_ego_mode()
     run_id = args.run_id or f"{scenario.name}-{args.seed}-{mode}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
     out = args.out or Path("runs") / run_id
+    try:
+        writable_folder(out)
+    except OutFolderError as e:
+        print(f"cpod: error: {e}", file=sys.stderr)
+        return 2
     try:
         if args.in_process:
             from .link_model import services_only

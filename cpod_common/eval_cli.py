@@ -53,6 +53,8 @@ def add_subcommands(subparsers) -> None:
     ev.add_argument("--no-traces", action="store_true", help="do not write DIR/traces/<mode>-<trial>.json")
     ev.add_argument("--occlusion", default=None, help="the planner's model of what the ego does not see, over the "
                                                       "scenario's [planner] occlusion: paper or hypotheses")
+    ev.add_argument("--force", action="store_true",
+                    help="an --out folder that is not empty: replace the eval's files there (else it is refused)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
     ev.set_defaults(handler=cmd_eval)
 
@@ -102,7 +104,7 @@ def cmd_eval(args) -> int:
         return 2
     out = args.out or Path("runs") / f"eval-{name}-s{args.seed}-n{args.trials}"
     cfg = EvalConfig(args.scenario, modes, args.trials, args.seed, args.jobs, args.distributed, out,
-                     traces=not args.no_traces, occlusion=args.occlusion)
+                     traces=not args.no_traces, occlusion=args.occlusion, force=args.force)
     try:
         cfg.validate()
     except (EvalError, scenarios.ScenarioError) as e:

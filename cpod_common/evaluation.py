@@ -78,6 +78,7 @@ class EvalConfig:
     out: Path = Path("runs/eval")
     traces: bool = True
     occlusion: str | None = None  # overrides the scenario's [planner] occlusion (in-process only)
+    force: bool = False  # an --out folder with files in it: replace the eval's own files there (else refuse)
 
     def validate(self) -> "scenarios.Scenario":
         """Check the arguments; returns the loaded scenario. Raises EvalError or ScenarioError (one line)."""
@@ -109,6 +110,15 @@ class EvalConfig:
         why = None if self.distributed else services_only(scenario.link)
         if why:
             raise EvalError(f"--scenario: {scenario.name}: {why}; add --distributed")
+        from .out_folder import OutFolderError, is_empty, writable_folder
+
+        if not is_empty(self.out) and not self.force:
+            raise EvalError(f"--out {self.out}: not empty (an earlier eval's traces would mix with this one's): "
+                            f"give an empty or new folder, or --force to replace the eval files there")
+        try:
+            writable_folder(self.out)
+        except OutFolderError as e:
+            raise EvalError(str(e)) from None
         return scenario
 
 
@@ -356,8 +366,7 @@ def evaluate(cfg: EvalConfig, progress: bool = False) -> dict:
     path = Path(scenario.path).resolve()
     tasks = tasks_for(cfg, path)
     out = Path(cfg.out)
-    for t in tasks:  # a trace left by an earlier eval in this folder would not match this one's rows
-        (out / "traces" / f"{t.mode}-{t.trial}.json").unlink(missing_ok=True)
+    clear_outputs(out)  # --force: nothing of an earlier eval may mix with this one's
     bar = Progress(len(tasks), progress)
     bar.start()
     try:
@@ -382,6 +391,22 @@ def evaluate(cfg: EvalConfig, progress: bool = False) -> dict:
                          "max_time_s": scenario.sim.max_time}
     (out / "summary.json").write_text(json.dumps(finite_or_null(summary), indent=2, sort_keys=False) + "\n")
     return summary
+
+
+EVAL_FILES = ("trials.csv", "summary.json", "fig6_boc_moc.png", "bytes_per_mode.png")  # and fig5_*.png
+EVAL_FOLDERS = ("traces", "runs")
+
+
+def clear_outputs(out: Path) -> None:
+    """Remove what an eval and its report write in ``out``; nothing else there is touched."""
+    import shutil
+
+    for name in EVAL_FILES:
+        (out / name).unlink(missing_ok=True)
+    for png in out.glob("fig5_*.png"):
+        png.unlink()
+    for name in EVAL_FOLDERS:
+        shutil.rmtree(out / name, ignore_errors=True)
 
 
 def trace_json(trace: dict) -> str:

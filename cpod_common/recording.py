@@ -585,6 +585,22 @@ class ScreenshotUnavailable(RuntimeError):
     """What the headless screenshot needs is missing; the message says how to install it."""
 
 
+class RecordingError(ValueError):
+    """A run folder or a recording that cannot be shown (missing, truncated, not cpod's); one line."""
+
+
+def check_recording(path: Path) -> None:
+    """Raise RecordingError unless ``path`` is a whole Rerun recording (``rerun rrd verify``: a file cut short
+    has no footer; one that is not a recording at all verifies as 0 files)."""
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such recording")
+    r = subprocess.run([rerun_binary(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    text = (r.stdout + r.stderr).strip()
+    if r.returncode != 0 or "1 file verified" not in text:
+        why = next((line.split(": ", 1)[-1] for line in text.splitlines() if str(path) in line), "not a Rerun file")
+        raise RecordingError(f"{path}: not a whole Rerun recording ({why}); record the run again")
+
+
 def activation_tick(decisions: Sequence[Mapping]) -> int | None:
     """The tick of the run's first ACTIVE decision (results.json's ``decisions``), or None."""
     return next((int(d["tick"]) for d in decisions if d["a_cpod"] == "ACTIVE"), None)
@@ -599,8 +615,10 @@ def trim_recording(src: Path, last_tick: int, dst: Path) -> Path:
                             "-t", str(last_tick + 1), str(src)], capture_output=True, text=True, timeout=120)
         later = f"{src.stem}_{last_tick + 1}__"  # the split after the cut is named <stem>_<cut>__<end>.rrd
         parts = [p for p in Path(tmp).glob("*.rrd") if not p.name.startswith(later)]
+        if "does not exist in the input recording" in r.stderr:  # a recording, but none of a cpod run
+            raise RecordingError(f"{src}: no {TIMELINE_TICK!r} timeline: not the recording of a cpod run")
         if r.returncode != 0 or len(parts) != 1:
-            raise RuntimeError(f"rerun rrd split failed ({r.returncode}): {r.stderr.strip()[-500:]}")
+            raise RuntimeError(f"rerun rrd split failed ({r.returncode}): {r.stderr.strip().splitlines()[-1][-300:]}")
         shutil.move(str(parts[0]), dst)
     return dst
 
@@ -640,13 +658,24 @@ def screenshot_run(run_dir: Path, png: Path, tick: int | None = None, after_tick
 
     from . import scenarios
 
-    res = json.loads((run_dir / "results.json").read_text())
+    results = run_dir / "results.json"
+    try:
+        res = json.loads(results.read_text())
+        decisions, name = res.get("decisions") or [], res["scenario"]
+    except OSError as e:
+        raise RecordingError(f"{results}: cannot read: {e.strerror or e}") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
+        raise RecordingError(f"{results}: not the results.json of a cpod run ({type(e).__name__}: {e})") from None
+    check_recording(run_dir / MERGED_FILE)
     if tick is None:
-        act = activation_tick(res.get("decisions") or [])
+        act = activation_tick(decisions)
         if act is None:
-            raise RuntimeError(f"{run_dir}: no ACTIVE decision in this run; pass a tick")
+            raise RecordingError(f"{run_dir}: no ACTIVE decision in this run; pass --tick")
         tick = act + after_ticks
-    scenario = scenarios.load(res["scenario"])
+    try:
+        scenario = scenarios.load(name)
+    except scenarios.ScenarioError as e:
+        raise RecordingError(f"{results}: its scenario: {e}") from None
     hidden = next((v.id for v in scenario.vehicles if v.role == "obstacle"), None)
     with tempfile.TemporaryDirectory(dir=run_dir) as tmp:
         trimmed = trim_recording(run_dir / MERGED_FILE, tick, Path(tmp) / "trimmed.rrd")
@@ -657,8 +686,10 @@ def screenshot_run(run_dir: Path, png: Path, tick: int | None = None, after_tick
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m cpod_common.recording",
-                                description="Headless screenshot of a recorded run (Xvfb + Mesa's software Vulkan).")
+    from .command_line import OneLineParser
+
+    p = OneLineParser(prog="python -m cpod_common.recording",
+                      description="Headless screenshot of a recorded run (Xvfb + Mesa's software Vulkan).")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("screenshot", help="render DIR/recording.rrd at one tick into a PNG")
     s.add_argument("run_dir", type=Path, help="a `cpod run` folder (results.json and recording.rrd)")
@@ -668,6 +699,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         png, tick = screenshot_run(args.run_dir, args.png, args.tick, args.after_ticks)
+    except RecordingError as e:
+        print(f"screenshot: error: {e}", file=sys.stderr)
+        return 2
     except ScreenshotUnavailable as e:
         print(f"screenshot: error: {e}", file=sys.stderr)
         return 3

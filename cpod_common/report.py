@@ -50,9 +50,48 @@ def _load(folder: Path) -> tuple[list[dict], dict]:
     if not csv_path.is_file() or not summary_path.is_file():
         raise ReportError(f"{folder}: not a `cpod eval` folder (no trials.csv and summary.json)")
     try:
-        return read_csv(csv_path), json.loads(summary_path.read_text())
-    except (OSError, ValueError, KeyError) as e:
-        raise ReportError(f"{folder}: cannot read the eval's data ({type(e).__name__}: {e})") from None
+        rows = read_csv(csv_path)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ReportError(f"{csv_path}: not the trials.csv of a `cpod eval` ({_problem(e)})") from None
+    summary = _read_json(summary_path, "summary.json of a `cpod eval`")
+    _check_shape(summary_path, summary, SUMMARY_SHAPE, "summary.json of a `cpod eval`")
+    for mode, entry in summary["modes"].items():
+        _check_shape(summary_path, entry, MODE_SHAPE, "summary.json of a `cpod eval`", f"modes.{mode}.")
+    return rows, summary
+
+
+# what the report reads of summary.json and of a trace (a missing or mistyped one is named, not a KeyError)
+SUMMARY_SHAPE = {"modes": dict, "args": dict, "args.modes": list, "args.seed": int, "args.trials": int}
+MODE_SHAPE = {"boc_m": dict, "boc_m.mean": (float, int, type(None)), "boc_m.ci": list, "moc_m": dict,
+              "moc_m.mean": (float, int, type(None)), "moc_m.ci": list, "v2v_bytes": dict,
+              "v2v_bytes.mean": (float, int, type(None)), "v2v_bytes.ci": list}
+TRACE_SHAPE = {"mode": str, "seed": int, "ticks": dict, "ticks.t": list, "ticks.clearance_m": list,
+               "ticks.ego_speed_mps": list, "ticks.iov_speed_mps": list, "decisions": list, "metrics": dict}
+
+
+def _problem(e: Exception) -> str:
+    return f"missing {e}" if isinstance(e, KeyError) else " ".join(str(e).split())[:200]
+
+
+def _read_json(path: Path, what: str):
+    try:
+        return json.loads(path.read_text())
+    except OSError as e:
+        raise ReportError(f"{path}: cannot read: {e.strerror or e}") from None
+    except ValueError as e:  # json.JSONDecodeError, UnicodeDecodeError
+        raise ReportError(f"{path}: not the {what} (not JSON: {_problem(e)})") from None
+
+
+def _check_shape(path: Path, data, shape: dict, what: str, prefix: str = "") -> None:
+    """Every dotted key of ``shape`` is in ``data`` with its type; else ReportError naming the first that is not."""
+    for dotted, kind in shape.items():
+        node = data
+        for part in dotted.split("."):
+            if not isinstance(node, dict) or part not in node:
+                raise ReportError(f"{path}: not the {what} (no {prefix}{dotted})")
+            node = node[part]
+        if isinstance(node, bool) or not isinstance(node, kind):
+            raise ReportError(f"{path}: not the {what} ({prefix}{dotted} is {type(node).__name__})")
 
 
 def _color(mode: str, k: int) -> str:
@@ -123,8 +162,9 @@ def load_trace(folder: Path, summary: dict, mode: str, trial: int) -> dict:
     path = folder / "traces" / f"{mode}-{trial}.json"
     args = summary.get("args", {})
     if path.is_file():
-        trace = json.loads(path.read_text())
-        if trace.get("mode") == mode and trace.get("seed") == int(args.get("seed", -1)) + trial:
+        trace = _read_json(path, "trace of a `cpod eval` trial")
+        _check_shape(path, trace, TRACE_SHAPE, "trace of a `cpod eval` trial")
+        if trace["mode"] == mode and trace["seed"] == int(args["seed"]) + trial:
             return trace
     if mode not in args.get("modes", []):
         raise ReportError(f"--mode: {mode!r} was not evaluated in {folder} (modes: {', '.join(args.get('modes', []))})")
@@ -213,6 +253,13 @@ def report(folder: Path, trial: int = 0, mode: str = "cpod") -> list[Path]:
     if mode not in modes:
         raise ReportError(f"--mode: {mode!r} was not evaluated in {folder} (modes: {', '.join(modes)})")
     trace = load_trace(folder, summary, mode, trial)
-    return [fig6(plt, rows, summary, folder / "fig6_boc_moc.png"),
-            bytes_fig(plt, rows, summary, folder / "bytes_per_mode.png"),
-            fig5(plt, trace, folder / f"fig5_{mode}-{trial}.png")]
+    trace_path = folder / "traces" / f"{mode}-{trial}.json"
+    out = []
+    for draw, data_file in ((lambda: fig6(plt, rows, summary, folder / "fig6_boc_moc.png"), folder / "summary.json"),
+                            (lambda: bytes_fig(plt, rows, summary, folder / "bytes_per_mode.png"), folder / "summary.json"),
+                            (lambda: fig5(plt, trace, folder / f"fig5_{mode}-{trial}.png"), trace_path)):
+        try:
+            out.append(draw())
+        except (KeyError, IndexError, TypeError, ValueError) as e:  # a value deeper in the file than checked
+            raise ReportError(f"{data_file}: cannot draw from it ({type(e).__name__}: {_problem(e)})") from None
+    return out

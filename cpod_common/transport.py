@@ -188,6 +188,20 @@ def out_dir(args: argparse.Namespace, default: Path | None = None) -> Path | Non
     return None if v is None else Path(v)
 
 
+def writable_out_dir(args: argparse.Namespace, prog: str, default: Path | None = None) -> Path | None:
+    """:func:`out_dir`, made and writable, or exit 2 with one line naming it (not a traceback at the run's end)."""
+    from .out_folder import OutFolderError, writable_folder
+
+    out = out_dir(args, default)
+    if out is None:
+        return None
+    try:
+        return writable_folder(out, "--out" if getattr(args, "out", None) is not None else "CPOD_OUT")
+    except OutFolderError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        sys.exit(EXIT_USAGE)
+
+
 def seconds_arg(args: argparse.Namespace, attr: str, env: str, default: str, positive: bool = True) -> float:
     """A service's own duration flag [s] through :func:`flag_or_env`, checked (raises UsageError)."""
     text, where = flag_or_env(args, attr, env, default)

@@ -190,3 +190,58 @@ def test_a_shadow_lies_behind_the_building_from_the_observer():
     assert bearings.min() == pytest.approx(math.atan2(10, 5)) and bearings.max() == pytest.approx(math.atan2(10, -5))
     assert R.shadow_region((0.0, 0.0), square, 8.0) is None  # out of range
     assert R.shadow_region((0.0, 15.0), square, 50.0) is None  # inside it
+
+
+def _run_folder(tmp_path, recording_bytes=None, results=None):
+    """A run folder with results.json and a recording.rrd logged on the tick timeline (or the given bytes)."""
+    import json
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "results.json").write_text(results if results is not None else json.dumps(
+        {"scenario": "t_junction", "decisions": [{"tick": 5, "a_cpod": "ACTIVE"}]}))
+    rec = R.open_recording("world", "shot", run, record=True)
+    for k in range(20):
+        R.set_time(rec, k, 0.1 * k)
+        rec.log("plots/clearance/ego_iov", R.rr.Scalars(float(k)))
+    R.close_recording(rec)
+    (run / "world.rrd").rename(run / R.MERGED_FILE)
+    if recording_bytes is not None:
+        (run / R.MERGED_FILE).write_bytes(recording_bytes((run / R.MERGED_FILE).read_bytes()))
+    return run
+
+
+def _screenshot(run, *args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "cpod_common.recording", "screenshot", str(run),
+                           str(run / "shot.png"), *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("case, problem", [
+    ("truncated", "recording.rrd: not a whole Rerun recording (Missing RRD footer"),
+    ("not_rrd", "recording.rrd: not a whole Rerun recording"),
+    ("no_tick", "recording.rrd: no 'tick' timeline: not the recording of a cpod run"),
+    ("no_results", "results.json: cannot read: No such file or directory"),
+    ("bad_results", "results.json: not the results.json of a cpod run"),
+    ("no_recording", "recording.rrd: no such recording"),
+])
+def test_a_screenshot_of_a_bad_run_folder_is_one_line_exit_2(tmp_path, case, problem):
+    run = _run_folder(tmp_path, recording_bytes={"truncated": lambda b: b[: len(b) // 2],
+                                                 "not_rrd": lambda b: b"garbage\n"}.get(case))
+    if case == "no_tick":
+        rec = R.rr.RecordingStream("cpod", recording_id="other")
+        rec.save(str(run / R.MERGED_FILE))
+        rec.log("note", R.rr.TextLog("a recording, but not one of a cpod run"))
+        R.close_recording(rec)
+    elif case == "no_results":
+        (run / "results.json").unlink()
+    elif case == "bad_results":
+        (run / "results.json").write_text("{\"decisions\": [")
+    elif case == "no_recording":
+        (run / R.MERGED_FILE).unlink()
+    r = _screenshot(run)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("screenshot: error: ") and problem in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "timeline 'tick' does not exist" not in r.stderr

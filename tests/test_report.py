@@ -80,3 +80,33 @@ def test_report_without_matplotlib(folder, monkeypatch, capsys):
 def test_summary_of_the_folder(folder):
     s = json.loads((folder / "summary.json").read_text())
     assert s["args"]["engine"] == "in-process" and s["args"]["seeds"] == [3, 4]
+
+
+@pytest.fixture
+def broken(folder, tmp_path) -> Path:
+    """A copy of the eval folder, to break."""
+    import shutil
+
+    copy = tmp_path / "eval"
+    shutil.copytree(folder, copy)
+    return copy
+
+
+@pytest.mark.parametrize("name, damage, problem", [
+    ("traces/cpod-0.json", lambda t: t[: len(t) // 2], "not the trace of a `cpod eval` trial (not JSON: "),
+    ("traces/cpod-0.json", lambda t: json.dumps({**json.loads(t), "ticks": 3}), "(ticks is int)"),
+    ("summary.json", lambda t: t[:40], "not the summary.json of a `cpod eval` (not JSON: "),
+    ("summary.json", lambda t: json.dumps({k: v for k, v in json.loads(t).items() if k != "args"}), "(no args)"),
+    ("summary.json", lambda t: json.dumps({**json.loads(t), "modes": {"cpod": {"moc_m": {}}, "cpwo": {}}}),
+     "(no modes.cpod.boc_m)"),
+    ("trials.csv", lambda t: t.replace("scenario,", "place,", 1), "not the trials.csv of a `cpod eval` (missing 'scenario')"),
+])
+def test_report_on_a_corrupt_file_names_it_in_one_line(broken, name, damage, problem, capsys):
+    pytest.importorskip("matplotlib")
+    from cpod_common import eval_cli
+
+    path = broken / name
+    path.write_text(damage(path.read_text()))
+    assert eval_cli.main(["report", str(broken), "--trial", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"cpod: error: {path}: ") and problem in err and len(err.strip().splitlines()) == 1, err

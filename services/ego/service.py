@@ -17,7 +17,8 @@ from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_ar
 from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
 from cpod_common.keys import Keys
 from cpod_common.run_manifest import agree_with_world, manifest_of
-from cpod_common.transport import BRIDGE_ID, Startup, await_token, log, open_session, out_dir, parse_or_exit
+from cpod_common.transport import (BRIDGE_ID, Startup, await_token, log, open_session, parse_or_exit,
+                                   writable_out_dir)
 from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial
 
 SERVICE = "ego"
@@ -49,7 +50,7 @@ def main(argv=None) -> int:
         print(f"cpod-ego: error: --ego-mode: {e}", file=sys.stderr)
         return 2
     # recording (Rerun): the extended map, belief cubes and decisions, logged as the agent acts
-    out = out_dir(args)
+    out = writable_out_dir(args, "cpod-ego")
     record, connect = recording_options(args)
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
     if rec is not None:

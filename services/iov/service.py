@@ -40,8 +40,8 @@ from cpod_common.rejections import Rejections
 from cpod_common.service_agents import AgentUnavailable, make_agent
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_after_world_arg,
                                    add_clock_args, add_transport_args, await_token, close_session,
-                                   install_stop_signals, is_put, log, monotonic, open_session, out_dir, parse_or_exit,
-                                   payload)
+                                   install_stop_signals, is_put, log, monotonic, open_session, parse_or_exit, payload,
+                                   writable_out_dir)
 
 SERVICE = "iov"
 KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "map": "rx", "raw": "raw", "alive": "alive"}
@@ -386,6 +386,7 @@ def main(argv=None) -> int:
         print(f"cpod-iov: error: {e}", file=sys.stderr)
         return 2
     keyring = signing.service_keyring("cpod-iov", args, scenario, args.vehicle)
+    out = writable_out_dir(args, "cpod-iov")
     # session, the run's manifest, wiring
     startup = Startup("cpod-iov", args.startup_timeout_s)
     session = open_session(args, "cpod-iov", startup)
@@ -400,9 +401,9 @@ def main(argv=None) -> int:
     try:
         code = node.run()
         if node.done_tick is not None:  # what it rejected, for the world's results.json
-            write_report(out_dir(args), f"iov-{node.vid}.json", {"vehicle": node.vid, "rejected": node.rejected.as_dict()})
+            write_report(out, f"iov-{node.vid}.json", {"vehicle": node.vid, "rejected": node.rejected.as_dict()})
             node.linger()
         return code
     finally:
-        node.write_latency(out_dir(args))
+        node.write_latency(out)
         node.close()

@@ -44,7 +44,7 @@ from cpod_common.recording import (add_recording_args, close_recording, log_even
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup,
                                    add_after_world_arg, add_clock_args, add_transport_args,
                                    close_session, install_stop_signals, is_put, log, missing_text, monotonic,
-                                   open_session, out_dir, parse_or_exit, payload)
+                                   open_session, parse_or_exit, payload, writable_out_dir)
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
@@ -329,7 +329,7 @@ def main(argv=None) -> int:
     except scenarios.ScenarioError as e:
         print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
         return 2
-    out = out_dir(args)
+    out = writable_out_dir(args, "cpod-v2v-bridge")
     keyring = signing.service_keyring("cpod-v2v-bridge", args, scenario, None)
     record, connect = recording_options(args)
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)

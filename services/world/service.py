@@ -41,7 +41,7 @@ from cpod_common.sensing import visibility
 from cpod_common.simulation import iov_of
 from cpod_common.transport import (BRIDGE_ID, DEFAULT_ROUTER, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup, UsageError,
                                    add_clock_args, add_transport_args, close_session, declare_answer,
-                                   install_stop_signals, is_put, log, monotonic, open_session, out_dir,
+                                   install_stop_signals, is_put, log, monotonic, open_session, writable_out_dir,
                                    parse_or_exit, payload, seconds_arg)
 from cpod_common.world import World
 
@@ -450,7 +450,7 @@ def main(argv=None) -> int:
     except UsageError as e:
         print(f"cpod-world: error: {e}", file=sys.stderr)
         return 2
-    out = out_dir(args, Path("runs") / args.run_id)
+    out = writable_out_dir(args, "cpod-world", Path("runs") / args.run_id)
     try:
         scenario = scenarios.load(args.scenario)
     except scenarios.ScenarioError as e:
