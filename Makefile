@@ -26,9 +26,10 @@ bench: $(STAMP)
 
 # The T-junction at the ego's first activation, rendered by the real Rerun viewer, headless: Xvfb and Mesa's
 # software Vulkan. Needs the Debian packages xvfb and mesa-vulkan-drivers (sudo apt-get install xvfb
-# mesa-vulkan-drivers) and pyarrow in the venv.
+# mesa-vulkan-drivers) and pyarrow in the venv. It writes under runs/; the README's image is refreshed with
+# make screenshot SHOT_PNG=docs/images/t_junction_activation.png
 SHOT_RUN ?= runs/screenshot
-SHOT_PNG ?= docs/images/t_junction_activation.png
+SHOT_PNG ?= $(SHOT_RUN)/t_junction_activation.png
 screenshot: $(STAMP)
 	@command -v xvfb-run >/dev/null || { echo "make screenshot: xvfb-run is missing: sudo apt-get install xvfb mesa-vulkan-drivers" >&2; exit 1; }
 	@ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || { echo "make screenshot: Mesa's software Vulkan is missing: sudo apt-get install mesa-vulkan-drivers" >&2; exit 1; }

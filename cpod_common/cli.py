@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import secrets
 import sys
 import time
 from pathlib import Path
 
-from . import eval_cli, scenarios
+from . import eval_cli, run_console, scenarios
 from .command_line import OneLineParser, VersionAction
 from .keys import validate_run_id
 from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
@@ -132,16 +131,14 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
     log = RunLog()
     if not args.quiet:
         print(f"scenario {scenario.name}, seed {args.seed}: in-process lockstep world, ego mode {mode}")
-        print("   t[s]  " + "  ".join(f"{v:>16s}" for v in ids) + "   ego-iov gap[m]")
+        print(run_console.header(ids))
 
     def on_tick(s: Simulation, controls):
         w = s.world
         decision = getattr(s.agents[s.ego], "last_decision", None)
         log.tick(w.tick - 1, controls, decision if decision is not None and decision.tick == w.tick - 1 else None)
         if not args.quiet and w.tick % per_second == 0:
-            cells = "  ".join(f"s={w.s[v]:6.1f} v={w.states[v].speed:4.1f}" for v in ids)
-            gap = w.clearance(s.ego, s.iov) if s.iov else math.nan
-            print(f"  {w.t:5.1f}  {cells}   {gap:6.1f}")
+            print(run_console.line(w.t, w, ids, w.clearance(s.ego, s.iov) if s.iov else None, decision))
 
     wall = time.perf_counter()
     result = sim.run(on_tick)

@@ -36,7 +36,7 @@ def _int(kind: str, lo: int):
 
 def add_subcommands(subparsers) -> None:
     """Add ``eval`` and ``report`` to the ``cpod`` command's subparsers; each sets ``handler``."""
-    from .evaluation import default_jobs
+    from .evaluation import PROGRESS_EVERY_S, default_jobs
 
     ev = subparsers.add_parser("eval", help="many trials per ego mode, paired by seed: trials.csv, summary.json",
                                description="Run N paired trials of a scenario per ego mode (trial i: seed S+i) "
@@ -55,7 +55,9 @@ def add_subcommands(subparsers) -> None:
                                                       "scenario's [planner] occlusion: paper or hypotheses")
     ev.add_argument("--force", action="store_true",
                     help="an --out folder that is not empty: replace the eval's files there (else it is refused)")
-    ev.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+    ev.add_argument("--quiet", action="store_true", help="no progress, no summary table")
+    ev.add_argument("--progress-every-s", type=_seconds, default=PROGRESS_EVERY_S,
+                    help="when stderr is not a terminal (a log, CI): a progress line this often [s]")
     ev.set_defaults(handler=cmd_eval)
 
     rep = subparsers.add_parser("report", help="figures (PNG) of a `cpod eval` folder; needs cpod[plots]",
@@ -67,28 +69,53 @@ def add_subcommands(subparsers) -> None:
     rep.set_defaults(handler=cmd_report)
 
 
-def _fmt(stat: dict, digits: int = 2) -> str:
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not 0.0 <= v < math.inf:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number of seconds, got {text!r}")
+    return v
+
+
+def _fmt(stat: dict, digits: int = 2, scale: float = 1.0, sign: str = "") -> str:
+    """``mean [low, high]`` of a statistic, each divided by ``scale`` (bytes to kB: 1000)."""
     m, (lo, hi) = stat["mean"], stat["ci"]
     if m is None:
         return "n/a"
     if lo is None:
-        return f"{m:.{digits}f}"
-    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+        return f"{m / scale:{sign}.{digits}f}"
+    return f"{m / scale:{sign}.{digits}f} [{lo / scale:{sign}.{digits}f}, {hi / scale:{sign}.{digits}f}]"
+
+
+def _share(stat: dict) -> str:
+    """``k/n [low, high]`` of a share of trials, the Wilson interval in the share's own terms."""
+    if not stat["n"]:
+        return "n/a"
+    return f"{stat['k']}/{stat['n']} [{stat['ci'][0]:.2f}, {stat['ci'][1]:.2f}]"
+
+
+KB = 1000.0  # V2V bytes are shown in kB, in the table and in the paired lines alike
 
 
 def print_summary(summary: dict, out: Path) -> None:
     modes = summary["modes"]
-    print(f"{'mode':6s} {'n':>4s}  {'BOC [m] (95% CI)':24s} {'MOC [m] (95% CI)':24s} {'coll':>4s}  "
-          f"{'active':>6s}  {'V2V kB/trial':>12s}")
+    print(f"{'mode':6s} {'n':>4s}  {'BOC [m]':20s} {'MOC [m]':20s} {'collisions':18s} {'ACTIVE share':18s} "
+          f"{'V2V [kB/trial]':22s} reached goal")
     for m, e in modes.items():
-        kb = e["v2v_bytes"]["mean"]
-        act = e["active_share"]["mean"]
-        print(f"{m:6s} {e['trials']:4d}  {_fmt(e['boc_m']):24s} {_fmt(e['moc_m']):24s} {e['collision_trials']:4d}  "
-              f"{act if act is not None else math.nan:6.2f}  {kb / 1000 if kb is not None else math.nan:12.1f}")
+        print(f"{m:6s} {e['trials']:4d}  {_fmt(e['boc_m']):20s} {_fmt(e['moc_m']):20s} {_share(e['collision_share']):18s} "
+              f"{_fmt(e['active_share']):18s} {_fmt(e['v2v_bytes'], 1, KB):22s} {e['reached_goal']}/{e['trials']}")
+    print(f"95% intervals: {summary['interval']}")
+    for m, e in modes.items():
+        others = {why: n for why, n in e["end_reasons"].items() if why != "goal"}
+        if others:
+            print(f"{m}: {e['reached_goal']} of {e['trials']} trials reached the goal; the others ended by "
+                  + ", ".join(f"{why} ({n})" for why, n in others.items()))
     ref = summary["reference"]
     for m, e in summary["paired_vs_reference"].items():
-        print(f"{m} - {ref} (paired): BOC {_fmt(e['boc_m'])} m, MOC {_fmt(e['moc_m'])} m, "
-              f"bytes {_fmt(e['v2v_bytes'], 0)}")
+        print(f"{m} - {ref} (paired): BOC {_fmt(e['boc_m'], sign='+')} m, MOC {_fmt(e['moc_m'], sign='+')} m, "
+              f"V2V {_fmt(e['v2v_bytes'], 1, KB, '+')} kB/trial")
     print(f"results: {out / 'trials.csv'}, {out / 'summary.json'}")
 
 
@@ -110,9 +137,8 @@ def cmd_eval(args) -> int:
     except (EvalError, scenarios.ScenarioError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
-    progress = not args.quiet and sys.stderr.isatty()
     try:
-        summary = evaluate(cfg, progress=progress)
+        summary = evaluate(cfg, progress=not args.quiet, progress_every_s=args.progress_every_s)
     except (EvalError, AgentUnavailable, scenarios.ScenarioError) as e:
         print(f"{PROG}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1

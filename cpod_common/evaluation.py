@@ -58,6 +58,10 @@ METRICS = ("boc_m", "moc_m", "collisions", "time_to_goal_s", "active_share", "v2
 PAIRED_METRICS = ("boc_m", "moc_m", "v2v_bytes")
 DEFAULT_MODES = PLANNER_MODES
 CONFIDENCE = 0.95
+BOOTSTRAP_RESAMPLES = 9999
+BOOTSTRAP_SEED = 0  # the resampling's own seed: the same trials give the same intervals
+PROGRESS_EVERY_S = 5.0  # when stderr is no terminal: a progress line this often [s]
+END_REASONS = ("goal", "resolved", "collision", "time_limit")  # how a trial ends (RunRecorder.end)
 TRACE_DIGITS = 6
 DISTRIBUTED_TIMEOUT_S = 900.0  # one distributed trial that has not finished by then fails the eval [s]
 TICK_TIMEOUT_S = 5.0
@@ -283,13 +287,18 @@ def run_task(task: TrialTask) -> tuple[dict, dict | None]:
 
 # ------------------------------------------------------------------------------------------ progress
 class Progress:
-    """A one-line progress bar on stderr: trials done, the rate and the time left. Silent when disabled."""
+    """Progress on stderr: on a terminal a one-line bar, redrawn; elsewhere (a log, CI, a pipe) a plain line
+    every ``every_s`` seconds and one at the end. Silent when disabled."""
 
-    def __init__(self, total: int, enabled: bool, stream=None, width: int = 28):
+    def __init__(self, total: int, enabled: bool, stream=None, width: int = 28, tty: bool | None = None,
+                 every_s: float = PROGRESS_EVERY_S):
         self.total, self.enabled, self.width = total, enabled, width
         self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.every_s = every_s
         self.done = 0
         self.t0 = time.monotonic()
+        self.last_line = self.t0
 
     @staticmethod
     def fmt_time(s: float) -> str:
@@ -298,29 +307,42 @@ class Progress:
         s = int(round(s))
         return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
 
-    def line(self) -> str:
+    def counts(self) -> str:
         elapsed = time.monotonic() - self.t0
         rate = self.done / elapsed if elapsed > 0 and self.done else 0.0
         left = (self.total - self.done) / rate if rate > 0 else math.inf
+        return (f"{self.done}/{self.total} trials {rate * 60:.1f}/min  elapsed {self.fmt_time(elapsed)}  "
+                f"left {self.fmt_time(left)}")
+
+    def line(self) -> str:
         fill = int(self.width * self.done / self.total) if self.total else self.width
-        return (f"eval [{'#' * fill}{'.' * (self.width - fill)}] {self.done}/{self.total} trials "
-                f"{rate * 60:.1f}/min  elapsed {self.fmt_time(elapsed)}  left {self.fmt_time(left)}")
+        return f"eval [{'#' * fill}{'.' * (self.width - fill)}] {self.counts()}"
+
+    def _write(self, text: str) -> None:
+        self.stream.write(text)
+        self.stream.flush()
 
     def update(self, n: int = 1) -> None:
         self.done += n
-        if self.enabled:
-            self.stream.write("\r" + self.line() + "\x1b[K")
-            self.stream.flush()
+        self.tick()
+
+    def tick(self) -> None:
+        """Show the progress now on a terminal; elsewhere when a line is due."""
+        if not self.enabled:
+            return
+        if self.tty:
+            self._write("\r" + self.line() + "\x1b[K")
+        elif time.monotonic() - self.last_line >= self.every_s:
+            self.last_line = time.monotonic()
+            self._write(f"eval: {self.counts()}\n")
 
     def start(self) -> None:
         if self.enabled:
-            self.stream.write(self.line())
-            self.stream.flush()
+            self._write(self.line() if self.tty else f"eval: {self.counts()}\n")
 
     def close(self) -> None:
         if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+            self._write("\n" if self.tty else f"eval: {self.counts()}\n")
 
 
 # ------------------------------------------------------------------------------------------ the whole eval
@@ -330,9 +352,10 @@ def tasks_for(cfg: EvalConfig, scenario_path: Path) -> list[TrialTask]:
                       cfg.occlusion) for i in range(cfg.trials) for mode in cfg.modes]
 
 
-def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = lambda: None
-              ) -> list[tuple[dict, dict | None]]:
-    """Every task, in ``jobs`` spawned worker processes (in this process when jobs is 1 and not distributed)."""
+def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = lambda: None,
+              on_wait: Callable[[], None] = lambda: None) -> list[tuple[dict, dict | None]]:
+    """Every task, in ``jobs`` spawned worker processes (in this process when jobs is 1 and not distributed);
+    ``on_done`` after each task, ``on_wait`` every PROGRESS_EVERY_S while the workers run."""
     if jobs == 1:
         out = []
         for t in tasks:
@@ -345,7 +368,9 @@ def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = l
         pending = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
         try:
             while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                done, _ = wait(pending, timeout=PROGRESS_EVERY_S, return_when=FIRST_COMPLETED)
+                if not done:
+                    on_wait()
                 for f in done:
                     i = pending.pop(f)
                     results[i] = f.result()  # a failed trial raises here
@@ -359,18 +384,19 @@ def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = l
     return [results[i] for i in range(len(tasks))]
 
 
-def evaluate(cfg: EvalConfig, progress: bool = False) -> dict:
-    """Run the evaluation and write trials.csv, summary.json and the traces; returns the summary."""
+def evaluate(cfg: EvalConfig, progress: bool = False, progress_every_s: float = PROGRESS_EVERY_S) -> dict:
+    """Run the evaluation and write trials.csv, summary.json and the traces; returns the summary. ``progress``:
+    on stderr, a bar on a terminal, else a line every ``progress_every_s``."""
     scenario = cfg.validate()
     budget = planner_budget(scenario) if any(m in PLANNER_MODES for m in cfg.modes) else None
     path = Path(scenario.path).resolve()
     tasks = tasks_for(cfg, path)
     out = Path(cfg.out)
     clear_outputs(out)  # --force: nothing of an earlier eval may mix with this one's
-    bar = Progress(len(tasks), progress)
+    bar = Progress(len(tasks), progress, every_s=progress_every_s)
     bar.start()
     try:
-        done = run_tasks(tasks, cfg.jobs, bar.update)
+        done = run_tasks(tasks, cfg.jobs, bar.update, bar.tick)
     finally:
         bar.close()
     order = {m: k for k, m in enumerate(cfg.modes)}
@@ -472,6 +498,43 @@ def situation_summary(rows: list[dict]) -> dict:
             "info_lead_at_least_1_5_s": sum(x >= 1.5 for x in leads)}
 
 
+def bootstrap_mean(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
+    """Mean, sample std and a BCa bootstrap interval of the mean over the finite values (NaNs left out).
+
+    Unlike Student's t, the interval stays within what the trials can average to: a share within [0, 1],
+    bytes at least 0 (a t-interval gave ACTIVE shares of [-0.44, 1.51]). Resampled from BOOTSTRAP_SEED."""
+    from scipy import stats
+
+    x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    n = len(x)
+    if n == 0:
+        return {"n": 0, "mean": None, "std": None, "ci": [None, None]}
+    mean = float(x.mean())
+    if n == 1:
+        return {"n": 1, "mean": mean, "std": None, "ci": [None, None]}
+    std = float(x.std(ddof=1))
+    if np.ptp(x) == 0.0:  # every trial the same: nothing to resample
+        return {"n": n, "mean": mean, "std": std, "ci": [mean, mean]}
+    res = stats.bootstrap((x,), np.mean, confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
+                          method="BCa", rng=np.random.default_rng(BOOTSTRAP_SEED))
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa degenerate (a few distinct values): percentiles
+        res = stats.bootstrap((x,), np.mean, confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
+                              method="percentile", rng=np.random.default_rng(BOOTSTRAP_SEED))
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return {"n": n, "mean": mean, "std": std, "ci": [max(lo, float(x.min())), min(hi, float(x.max()))]}
+
+
+def wilson(k: int, n: int, confidence: float = CONFIDENCE) -> dict:
+    """A share of trials (k of n) with its Wilson score interval, which stays within [0, 1]."""
+    from scipy import stats
+
+    if n == 0:
+        return {"k": 0, "n": 0, "share": None, "ci": [None, None]}
+    ci = stats.binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return {"k": int(k), "n": int(n), "share": k / n, "ci": [float(ci.low), float(ci.high)]}
+
+
 def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
     modes = list(modes)
     by = {m: sorted((r for r in rows if r["mode"] == m), key=lambda r: r["trial"]) for m in modes}
@@ -480,14 +543,17 @@ def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
         rs = by[m]
         entry = {"trials": len(rs)}
         for k in METRICS:
-            entry[k] = mean_ci(float(r[k]) for r in rs)
+            entry[k] = bootstrap_mean(float(r[k]) for r in rs)
         entry["collision_trials"] = sum(r["collisions"] > 0 for r in rs)
         entry["collisions_total"] = sum(r["collisions"] for r in rs)
+        entry["collision_share"] = wilson(entry["collision_trials"], len(rs))
         entry["v2v_bytes_total"] = sum(r["v2v_bytes"] for r in rs)
         entry["boc_defined"] = sum(math.isfinite(r["boc_m"]) for r in rs)
         entry["reached_goal"] = sum(math.isfinite(r["time_to_goal_s"]) for r in rs)
-        reasons = [r.get("end_reason", "") for r in rs]
-        entry["end_reasons"] = {why: reasons.count(why) for why in sorted(set(reasons))}
+        entry["goal_share"] = wilson(entry["reached_goal"], len(rs))
+        reasons = [r.get("end_reason") or "unknown" for r in rs]
+        entry["end_reasons"] = {why: reasons.count(why) for why in
+                                [w for w in END_REASONS if w in reasons] + sorted(set(reasons) - set(END_REASONS))}
         entry["situation"] = situation_summary(rs)
         per_mode[m] = entry
     ref = "cpod" if "cpod" in modes else modes[0]
@@ -499,9 +565,11 @@ def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
         entry = {}
         for k in PAIRED_METRICS:
             diffs = [float(r[k]) - float(ref_by_trial[r["trial"]][k]) for r in by[m] if r["trial"] in ref_by_trial]
-            entry[k] = mean_ci(diffs)
+            entry[k] = bootstrap_mean(diffs)
         paired[m] = entry
-    return {"confidence": CONFIDENCE, "interval": "Student's t over the trials where the metric is defined",
+    return {"confidence": CONFIDENCE,
+            "interval": f"BCa bootstrap of the mean ({BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}) over "
+                        f"the trials where the metric is defined; shares of trials (collisions, goal): Wilson",
             "reference": ref, "difference": f"mode - {ref}, paired by trial", "modes": per_mode,
             "paired_vs_reference": paired}
 

@@ -176,23 +176,37 @@ def merge_recording(out: Path) -> Path:
     return merge_recordings(out, RECORDED_SERVICES)
 
 
-def open_command(path: Path) -> str:
-    """The command that opens a recording in the viewer: ``rerun`` when on PATH, else the venv's or the package's."""
+WEB_VIEWER_PORT = 9090  # rerun --serve-web's default HTTP port
+
+
+def _rerun() -> str:
+    """``rerun`` when on PATH, else the venv's or the package's binary."""
     from .recording import rerun_binary
 
     if shutil.which("rerun"):
-        return f"rerun {path}"
+        return "rerun"
     venv_rerun = Path(sys.executable).with_name("rerun")
-    return f"{venv_rerun if venv_rerun.is_file() else rerun_binary()} {path}"
+    return str(venv_rerun) if venv_rerun.is_file() else rerun_binary()
+
+
+def open_command(path: Path) -> str:
+    """The command that opens a recording in the native viewer (it needs a display)."""
+    return f"{_rerun()} {path}"
+
+
+def serve_command(path: Path) -> str:
+    """The headless alternative: the viewer served to a browser over HTTP."""
+    return f"{_rerun()} --serve-web {path}"
 
 
 def recording_outcome(out: Path) -> tuple[bool, str]:
-    """After a recorded run: merge, and the line to print (True) or the error (False)."""
+    """After a recorded run: merge, and the lines to print (True) or the error (False)."""
     try:
         path = merge_recording(out)
     except (RuntimeError, OSError, subprocess.TimeoutExpired) as e:
         return False, f"the recording could not be merged: {e}"
-    return True, f"recording: {path}\n  open it with: {open_command(path)}"
+    return True, (f"recording: {path}\n  open it with: {open_command(path)}\n"
+                  f"  headless (no display): {serve_command(path)}, then browse to http://<this host>:{WEB_VIEWER_PORT}")
 
 
 class Launcher:

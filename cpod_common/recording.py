@@ -15,7 +15,8 @@ with a recording makes the same decisions as one without. Entity paths (see ``do
     world/ego_view/map                                the ego's extended map (ego)
     world/ego_view/iov                                the IOV highlighted (ego)
     world/ego_view/decision/acc, .../cpod             the decision as coloured labels above the ego (ego)
-    world/beliefs/<vid>                               four belief cubes above each tracked vehicle (ego)
+    world/beliefs/<vid>                               four belief cubes beside each tracked vehicle (ego)
+    legend                                            what the colours and labels mean, a markdown panel (world)
     ego/decision                                      every Decision as a coloured text line (ego)
     events/<service>                                  activations, yields, collisions, late vehicles
     plots/clearance/ego_iov                           Fig. 5(a) (world)
@@ -66,9 +67,12 @@ RANGE_COLOR = (230, 60, 60)
 MAP_OWN_COLOR, MAP_V2V_COLOR = (0, 230, 230), (60, 255, 60)
 
 VEHICLE_HEIGHT = 1.5  # drawn height of a footprint box [m]
-CUBE_BASE_Z = 2.0  # the belief cubes stand this high above the road [m]
-CUBE_SIDE = 1.8  # side of one belief cube's base [m]
+CUBE_BASE_Z = 0.1  # the belief cubes stand on the road, beside their vehicle [m]
+CUBE_SIDE = 3.0  # side of one belief cube's base: readable from the default camera, ~70 m away [m]
 CUBE_MAX_HEIGHT = 8.0  # a belief of 1 is this tall [m]
+CUBE_OFFSET = 7.0  # the row of cubes runs along the vehicle's heading this far to its left, clear of its
+# footprint and of its label, which the viewer draws at the footprint's centre [m]
+LEGEND = "legend"  # the entity of the viewer's legend (a markdown text document, static)
 LABEL_OFFSET = (6.0, 2.5, 3.0)  # the decision labels: right of the ego, one above the other [m]
 CIRCLE_POINTS = 96
 
@@ -313,8 +317,9 @@ def blueprint(scenario, hidden: str | None, play_state: str = "playing") -> rrb.
     )
     left = rrb.Vertical(
         scene_view(scenario),
-        rrb.Horizontal(rrb.TextLogView(origin="events", name="events"),
-                       rrb.TextLogView(origin="ego", name="decisions")),
+        rrb.Horizontal(rrb.TextDocumentView(origin=LEGEND, name="legend"),
+                       rrb.TextLogView(origin="events", name="events"),
+                       rrb.TextLogView(origin="ego", name="decisions"), column_shares=[3, 2, 2]),
         row_shares=[3, 1])
     return rrb.Blueprint(rrb.Horizontal(left, series, column_shares=[3, 2]),
                          rrb.TimePanel(timeline=TIMELINE_TIME, state="collapsed", play_state=play_state),
@@ -334,6 +339,7 @@ class WorldRecording:
         self.iov_stopped = False
         self.collisions = 0
         log_scene_static(rec, scenario)
+        log_legend(rec)
         log_series_styles(rec, [v.id for v in scenario.vehicles if v.id != self.ego], links)
 
     def scene(self, truth: GroundTruth, hidden_from_ego: Iterable[str], clearance: float | None,
@@ -381,15 +387,53 @@ class WorldRecording:
 
 
 # ------------------------------------------------------------------------------------------ ego
-def belief_cubes(x: float, y: float, belief: Sequence[float]) -> dict:
-    """Four cubes in a row above (x, y), heights proportional to the belief, paper Fig. 4's colours."""
+def belief_cubes(x: float, y: float, belief: Sequence[float], heading: float = 0.0) -> dict:
+    """Four cubes in a row beside the vehicle at (x, y): along its ``heading``, :data:`CUBE_OFFSET` to its left,
+    in Intention order from the back, heights proportional to the belief, in paper Fig. 4's colours."""
     p = np.clip(np.asarray(belief, float), 0.0, 1.0)
     h = np.maximum(p * CUBE_MAX_HEIGHT, 0.02)
-    offsets = (np.arange(4) - 1.5) * CUBE_SIDE * 1.1
-    centers = np.column_stack([x + offsets, np.full(4, y), CUBE_BASE_Z + h / 2])
+    along = (np.arange(4) - 1.5) * CUBE_SIDE * 1.15
+    fwd, left = np.array([math.cos(heading), math.sin(heading)]), np.array([-math.sin(heading), math.cos(heading)])
+    xy = np.array([x, y]) + CUBE_OFFSET * left + along[:, None] * fwd
+    centers = np.column_stack([xy, CUBE_BASE_Z + h / 2])
     half = np.column_stack([np.full(4, CUBE_SIDE / 2), np.full(4, CUBE_SIDE / 2), h / 2])
     return {"centers": centers, "half_sizes": half, "colors": [INTENTION_COLORS[i] for i in Intention],
-            "labels": [f"{i.name[0]} {p[i]:.2f}" for i in Intention]}
+            "rotation_axis_angles": [rr.RotationAxisAngle(axis=(0, 0, 1), radians=heading)] * 4,
+            "class_ids": [int(i) for i in Intention],
+            "labels": [f"{i.name} {p[i]:.2f}" for i in Intention]}
+
+
+def legend_markdown() -> str:
+    """What the colours and labels of the scene mean, for the viewer's legend panel."""
+    def swatch(rgb):
+        return f"<span style=\"color:#{rgb[0]:02x}{rgb[1]:02x}{rgb[2]:02x}\">■</span>"
+
+    intents = " ".join(f"{swatch(INTENTION_COLORS[i])} {i.name}" for i in Intention)
+    return "\n".join([
+        "**Belief cubes** (beside each tracked vehicle, left to right along its heading): the ego's belief in "
+        f"the vehicle's intention; height = probability. {intents}.",
+        "",
+        f"**Vehicles**: {swatch(ROLE_COLORS['ego'])} ego, {swatch(ROLE_COLORS['iov'])} IOV (the leader whose "
+        f"map the ego may buy), {swatch(ROLE_COLORS['obstacle'])} obstacle, {swatch(HIDDEN_COLOR)} hidden from "
+        f"the ego's own sensors; {swatch(IOV_HIGHLIGHT)} ring: the ego's current IOV.",
+        "",
+        f"**The ego's map**: {swatch(MAP_OWN_COLOR)} seen by its own sensors, {swatch(MAP_V2V_COLOR)} only via V2V.",
+        "",
+        "**Decision**, next to the ego, twice a second: a_acc "
+        + ", ".join(f"{swatch(c)} {n}" for n, c in ACC_COLORS.items())
+        + "; a_cpod " + f"{swatch(CPOD_COLORS['ACTIVE'])} ACTIVE (the ego receives and pays for the IOV's map), "
+        f"{swatch(CPOD_COLORS['DEACTIVE'])} DEACTIVE (no map, no bytes).",
+        "",
+        "docs/recording.md lists every entity.",
+    ])
+
+
+def log_legend(rec: rr.RecordingStream) -> None:
+    """The legend (static), and the intentions' class labels and colours for the cubes (hover one: its name)."""
+    rec.log(LEGEND, rr.TextDocument(legend_markdown(), media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log("world/beliefs", rr.AnnotationContext([rr.AnnotationInfo(id=int(i), label=i.name,
+                                                                     color=INTENTION_COLORS[i]) for i in Intention]),
+            static=True)
 
 
 def map_objects_world(smap: SensingMap) -> list[tuple[str, float, float, float, float, float]]:
@@ -402,6 +446,17 @@ def map_objects_world(smap: SensingMap) -> list[tuple[str, float, float, float, 
 def decision_text(d: Decision) -> str:
     """One Decision as the text line logged at ``ego/decision`` (the tests parse it back)."""
     return f"{d.a_acc} {d.a_cpod} iov={d.iov or '-'}"
+
+
+def acc_label(d: Decision) -> str:
+    """The label of the acceleration decision in the scene: what it is, not only its value."""
+    return f"a_acc: {d.a_acc}"
+
+
+def cpod_label(d: Decision) -> str:
+    """The label of the sharing decision in the scene, saying what ACTIVE and DEACTIVE do."""
+    return (f"CPoD ACTIVE: buying {d.iov}'s map" if d.a_cpod == "ACTIVE" and d.iov else
+            f"CPoD {d.a_cpod}: {'no map, no bytes' if d.a_cpod == 'DEACTIVE' else 'no IOV'}")
 
 
 def log_extended_map(rec: rr.RecordingStream, smap: SensingMap, own_ids: Iterable[str]) -> None:
@@ -424,8 +479,9 @@ def log_beliefs(rec: rr.RecordingStream, beliefs: Mapping[str, Sequence[float]],
     """The belief cubes of every tracked vehicle at its last known position, and the beliefs as series."""
     for vid, b in beliefs.items():
         if vid in positions:
-            x, y = positions[vid]
-            rec.log(f"world/beliefs/{vid}", rr.Boxes3D(**belief_cubes(x, y, b), fill_mode="solid", show_labels=False))
+            x, y, *heading = positions[vid]
+            rec.log(f"world/beliefs/{vid}", rr.Boxes3D(**belief_cubes(x, y, b, *heading), fill_mode="solid",
+                                                        show_labels=False))
         for i in Intention:
             rec.log(f"plots/beliefs/{vid}/{i.name}", rr.Scalars(float(b[i])))
     if iov is not None and iov in beliefs:
@@ -438,9 +494,9 @@ def log_decision(rec: rr.RecordingStream, d: Decision, ego_xy: Sequence[float],
     x, y = float(ego_xy[0]) + LABEL_OFFSET[0], float(ego_xy[1])
     dy, z = LABEL_OFFSET[1], LABEL_OFFSET[2]
     rec.log("world/ego_view/decision/acc", rr.Points3D([[x, y + dy, z]], radii=0.5, colors=[ACC_COLORS[d.a_acc]],
-                                                       labels=[d.a_acc], show_labels=True))
+                                                       labels=[acc_label(d)], show_labels=True))
     rec.log("world/ego_view/decision/cpod", rr.Points3D([[x, y - dy, z]], radii=0.5, colors=[CPOD_COLORS[d.a_cpod]],
-                                                        labels=[d.a_cpod], show_labels=True))
+                                                        labels=[cpod_label(d)], show_labels=True))
     if iov_xy is not None:
         rec.log("world/ego_view/iov", rr.LineStrips3D([circle(float(iov_xy[0]), float(iov_xy[1]), 4.0, z=0.3, n=40)],
                                                       radii=0.25, colors=IOV_HIGHLIGHT, labels=[f"IOV {d.iov}"],
@@ -461,7 +517,7 @@ class EgoRecording:
 
     def __init__(self, rec: rr.RecordingStream, scenario):
         self.rec = rec
-        self.positions: dict[str, tuple[float, float]] = {}  # last known world position per vehicle [m]
+        self.positions: dict[str, tuple[float, float, float]] = {}  # last known x, y [m] and heading [rad]
         self.cpod: str | None = None
         self.iov: str | None = None
 
@@ -472,11 +528,12 @@ class EgoRecording:
         if decision is None or decision.tick != frame.tick:
             return
         smap = extended_map if extended_map is not None else frame.map
-        for vid, x, y, *_ in map_objects_world(smap):
-            self.positions[vid] = (x, y)
+        for vid, x, y, heading, *_ in map_objects_world(smap):
+            self.positions[vid] = (x, y, heading)
         log_extended_map(rec, smap, {o.id for o in frame.map.objects})
         log_beliefs(rec, decision.beliefs, self.positions, decision.iov)
-        log_decision(rec, decision, (frame.own.x, frame.own.y), self.positions.get(decision.iov) if decision.iov else None)
+        iov_xy = self.positions[decision.iov][:2] if decision.iov in self.positions else None
+        log_decision(rec, decision, (frame.own.x, frame.own.y), iov_xy)
         if decision.a_cpod != self.cpod and (self.cpod is not None or decision.a_cpod == "ACTIVE"):
             what = (f"ACTIVE: cooperative perception on, listening to {decision.iov}" if decision.a_cpod == "ACTIVE"
                     else "DEACTIVE: cooperative perception off")
@@ -553,16 +610,18 @@ def merge_recordings(out: Path, parts: Sequence[str], merged: str = MERGED_FILE,
 
 
 # ------------------------------------------------------------------------------------------ reading back
-def read_rows(path: Path) -> dict[str, list[dict]]:
-    """Every row of a recording's first recording store, per entity path (``/world/beliefs/iov``), in file order.
+def read_rows(path: Path, blueprint: bool = False) -> dict[str, list[dict]]:
+    """Every row of a recording's first recording store (``blueprint``: of its blueprint), per entity path
+    (``/world/beliefs/iov``), in file order.
 
     A row is a dict of its columns (``tick``, ``sim_time`` and ``log_time`` in ns, ``Scalars:scalars``,
     ``TextLog:text``...) plus ``static``; Rerun's own reader (:class:`rerun.chunk.RrdReader`, needs pyarrow) does the decoding."""
     import pyarrow as pa
     from rerun.chunk import RrdReader
 
+    reader = RrdReader(str(path))
     rows: dict[str, list[dict]] = {}
-    for chunk in RrdReader(str(path)).stream():
+    for chunk in reader.stream(store=reader.blueprints()[0]) if blueprint else reader.stream():
         batch = chunk.to_record_batch()
         data = {name: (col.cast(pa.int64()) if pa.types.is_temporal(col.type) else col).to_pylist()
                 for name, col in zip(batch.schema.names, batch.columns) if name != "rerun.controls.RowId"}

@@ -21,6 +21,12 @@ def test_run_prints_a_line_per_second_and_writes_results(tmp_path):
     assert r.returncode == 0, r.stderr
     lines = [l for l in r.stdout.splitlines() if l.strip()[:1].isdigit()]
     assert len(lines) >= 10
+    assert any(l.split()[-4:] == ["a_acc", "a_cpod", "P(iov", "NORMAL)"] for l in r.stdout.splitlines())  # header
+    # each line ends with the ego's decision in force and its belief that the IOV drives NORMAL
+    acts = [l.split()[-3:] for l in lines]
+    assert all(a in ("ACCELERATE", "DECELERATE", "CONSTANT") and c in ("ACTIVE", "DEACTIVE") and 0 <= float(p) <= 1
+               for a, c, p in acts), acts
+    assert {c for _, c, _ in acts} == {"ACTIVE", "DEACTIVE"}  # seed 3 shares the IOV's map for a while
     res = json.loads((tmp_path / "results.json").read_text())
     for key in ("scenario", "seed", "ticks", "collisions", "boc_m", "moc_m", "time_to_goal_s", "active_share"):
         assert key in res

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from cpod_common import scenarios
-from cpod_common.evaluation import CSV_COLUMNS, EvalConfig, EvalError, initial_state, mean_ci, read_csv, summarize
+from cpod_common.evaluation import (CSV_COLUMNS, EvalConfig, EvalError, bootstrap_mean, initial_state, mean_ci,
+                                     read_csv, summarize, wilson)
 from cpod_common.service_agents import ego_agent_import_error
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,10 +51,33 @@ def three_trials(small, tmp_path_factory) -> Path:
     """3 trials of every mode, 2 jobs, seed 7."""
     out = tmp_path_factory.mktemp("eval")
     r = eval_cli("eval", "--scenario", str(small), "--modes", ",".join(MODES), "--trials", "3", "--jobs", "2",
-                 "--seed", "7", "--out", str(out))
+                 "--seed", "7", "--out", str(out), "--progress-every-s", "0")
     assert r.returncode == 0, r.stderr
     assert "cpwo - cpod (paired)" in r.stdout
+    (out / "stdout.txt").write_text(r.stdout)
+    (out / "stderr.txt").write_text(r.stderr)
     return out
+
+
+def test_progress_lines_when_stderr_is_not_a_terminal(three_trials):
+    lines = (three_trials / "stderr.txt").read_text().splitlines()
+    assert lines[0].startswith("eval: 0/12 trials") and lines[-1].startswith("eval: 12/12 trials")
+    done = [int(line.split()[1].split("/")[0]) for line in lines]
+    assert set(range(13)) <= set(done) and "\r" not in "".join(lines)  # one line per trial here, no bar
+
+
+def test_the_printed_table_uses_kilobytes_and_bounded_intervals(three_trials):
+    out = (three_trials / "stdout.txt").read_text()
+    header, *rows = out.splitlines()[:5]
+    assert "V2V [kB/trial]" in header and "reached goal" in header
+    paired = [line for line in out.splitlines() if "(paired)" in line]
+    assert len(paired) == 3 and all(line.endswith("kB/trial") for line in paired)
+    s = json.loads((three_trials / "summary.json").read_text())
+    for m, e in s["modes"].items():
+        assert 0.0 <= e["active_share"]["ci"][0] <= e["active_share"]["mean"] <= e["active_share"]["ci"][1] <= 1.0
+        assert e["v2v_bytes"]["ci"][0] >= 0.0
+        assert 0.0 <= e["collision_share"]["ci"][0] <= e["collision_share"]["ci"][1] <= 1.0
+        assert sum(e["end_reasons"].values()) == e["trials"] and e["end_reasons"].get("goal", 0) == e["reached_goal"]
 
 
 def test_csv_rows_columns_and_order(three_trials):
@@ -106,7 +130,8 @@ def test_mean_ci_and_paired_nan():
     assert st["n"] == 3 and st["mean"] == 2.0
     assert st["ci"] == pytest.approx([2.0 - 4.302652729911275 / math.sqrt(3), 2.0 + 4.302652729911275 / math.sqrt(3)])
     assert mean_ci([math.nan])["mean"] is None and mean_ci([5.0])["ci"] == [None, None]
-    row = dict(scenario="x", collisions=0, time_to_goal_s=math.nan, active_share=0.0, v2v_bytes=0, seed=0)
+    row = dict(scenario="x", collisions=0, time_to_goal_s=math.nan, active_share=0.0, v2v_bytes=0, seed=0,
+               end_reason="time_limit")
     rows = [{**row, "mode": "cpod", "trial": 0, "boc_m": 1.0, "moc_m": 1.0},
             {**row, "mode": "cpod", "trial": 1, "boc_m": math.nan, "moc_m": 2.0},
             {**row, "mode": "cpwo", "trial": 0, "boc_m": 3.0, "moc_m": 1.5},
@@ -206,7 +231,7 @@ def test_progress_bar_line():
     from cpod_common.evaluation import Progress
 
     buf = io.StringIO()
-    bar = Progress(4, enabled=True, stream=buf, width=8)
+    bar = Progress(4, enabled=True, stream=buf, width=8, tty=True)
     bar.start()
     bar.update()
     bar.update()
@@ -218,3 +243,36 @@ def test_progress_bar_line():
     Progress(4, enabled=False, stream=quiet).update()
     assert quiet.getvalue() == ""
     assert Progress.fmt_time(3725) == "1:02:05" and Progress.fmt_time(65) == "01:05"
+
+
+def test_bootstrap_intervals_stay_within_what_the_trials_can_average_to():
+    # a share near 0 with one outlier: Student's t reaches below 0 here, the bootstrap cannot
+    shares = [0.0] * 9 + [0.9]
+    t = mean_ci(shares)
+    assert t["ci"][0] < 0.0
+    b = bootstrap_mean(shares)
+    assert b["mean"] == pytest.approx(0.09) and 0.0 <= b["ci"][0] <= b["mean"] <= b["ci"][1] <= 0.9
+    assert bootstrap_mean(shares) == b  # seeded: the same trials, the same interval
+    assert bootstrap_mean([3.0, 3.0, 3.0])["ci"] == [3.0, 3.0]
+    assert bootstrap_mean([math.nan])["mean"] is None and bootstrap_mean([5.0])["ci"] == [None, None]
+
+
+def test_wilson_shares_of_trials():
+    none = wilson(0, 100)
+    assert none["share"] == 0.0 and none["ci"][0] == 0.0 and 0.0 < none["ci"][1] < 0.05
+    assert wilson(3, 10)["ci"] == pytest.approx([0.1078, 0.6032], abs=1e-4)
+    assert wilson(0, 0)["share"] is None
+
+
+def test_progress_writes_lines_when_not_a_terminal():
+    import io
+
+    from cpod_common.evaluation import Progress
+
+    log = io.StringIO()
+    bar = Progress(3, enabled=True, stream=log, tty=False, every_s=3600)
+    bar.start()
+    bar.update()  # not due yet: no line
+    bar.close()
+    lines = log.getvalue().splitlines()
+    assert [line.split()[1] for line in lines] == ["0/3", "1/3"] and "\r" not in log.getvalue()

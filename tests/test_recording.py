@@ -69,8 +69,21 @@ def test_belief_cubes_stand_in_the_papers_colours_with_heights_proportional_to_t
     heights = 2 * cubes["half_sizes"][:, 2]
     assert heights / heights.sum() == pytest.approx([0.1, 0.2, 0.6, 0.1])
     assert cubes["colors"] == [(135, 206, 235), (150, 75, 0), (255, 221, 0), (128, 0, 160)]  # sky blue, brown, yellow, purple
+    assert cubes["class_ids"] == [0, 1, 2, 3]  # the annotation context names them in the viewer
     assert np.all(cubes["centers"][:, 2] - cubes["half_sizes"][:, 2] == pytest.approx(R.CUBE_BASE_Z))
-    assert cubes["centers"][:, 0].mean() == pytest.approx(10.0) and np.all(cubes["centers"][:, 1] == -5.0)
+
+
+@pytest.mark.parametrize("heading", [0.0, math.pi / 2, 2.5])
+def test_belief_cubes_stand_beside_their_vehicle_clear_of_its_footprint_and_label(heading):
+    x, y = 10.0, -5.0
+    cubes = R.belief_cubes(x, y, (0.25, 0.25, 0.25, 0.25), heading)
+    rel = cubes["centers"][:, :2] - (x, y)
+    left = np.array([-math.sin(heading), math.cos(heading)])
+    lateral = rel @ left
+    assert lateral == pytest.approx(np.full(4, R.CUBE_OFFSET))  # a row along the heading, on the vehicle's left
+    # the nearest edge of a cube is well clear of a 1.8 m-wide car and of the label at its centre
+    assert lateral.min() - R.CUBE_SIDE / 2 > 1.8 / 2 + 3.0
+    assert R.CUBE_SIDE >= 3.0  # about 12 px a side from the default camera, 70 m off, at 1600 px for a 60° view
 
 
 def decision(tick, a_acc, a_cpod, beliefs, iov="iov"):
@@ -98,8 +111,8 @@ def test_ego_logs_a_cube_set_per_tracked_vehicle_and_the_decision_in_colour(tmp_
     assert logged(rows, "/plots/beliefs/hidden/NORMAL")[0]["Scalars:scalars"][0] == pytest.approx(0.25)
     assert texts(rows, "/ego/decision") == ["DECELERATE ACTIVE iov=iov"]
     assert rows["/ego/decision"][0]["tick"] == 0
-    assert rows["/world/ego_view/decision/acc"][0]["Points3D:labels"] == ["DECELERATE"]
-    assert rows["/world/ego_view/decision/cpod"][0]["Points3D:labels"] == ["ACTIVE"]
+    assert rows["/world/ego_view/decision/acc"][0]["Points3D:labels"] == ["a_acc: DECELERATE"]
+    assert rows["/world/ego_view/decision/cpod"][0]["Points3D:labels"] == ["CPoD ACTIVE: buying iov's map"]
     red, green = (0xE6 << 24) | (0x28 << 16) | (0x28 << 8) | 0xFF, (0x28 << 24) | (0xC8 << 16) | (0x3C << 8) | 0xFF
     assert rows["/ego/decision"][0]["TextLog:color"] == [red]
     assert rows["/world/ego_view/decision/cpod"][0]["Points3D:colors"] == [green]
@@ -245,3 +258,21 @@ def test_a_screenshot_of_a_bad_run_folder_is_one_line_exit_2(tmp_path, case, pro
     assert r.returncode == 2, r.stderr
     assert r.stderr.startswith("screenshot: error: ") and problem in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "timeline 'tick' does not exist" not in r.stderr
+
+
+def test_the_viewer_shows_a_legend_of_the_colours_and_labels(tmp_path, t_junction):
+    sc, _ = t_junction
+    rec = R.open_recording("world", "legend", tmp_path, blueprint=R.blueprint(sc, "hidden"))
+    R.WorldRecording(rec, sc)
+    R.close_recording(rec)
+    rows = R.read_rows(tmp_path / "world.rrd")
+    (doc,) = rows["/legend"]
+    text = doc["TextDocument:text"][0]
+    assert doc["static"] and all(i.name in text for i in R.Intention)
+    assert "ACTIVE (the ego receives and pays for the IOV's map)" in text and "DEACTIVE (no map, no bytes)" in text
+    labels = rows["/world/beliefs"][0]["AnnotationContext:context"][0]
+    assert [c["class_description"]["info"]["label"] for c in labels] == [i.name for i in R.Intention]
+    views = [r for rs in R.read_rows(tmp_path / "world.rrd", blueprint=True).values() for r in rs
+             if r.get("ViewBlueprint:class_identifier")]
+    assert any(v["ViewBlueprint:class_identifier"] == ["TextDocument"] and v["ViewBlueprint:space_origin"] == [R.LEGEND]
+               for v in views), views

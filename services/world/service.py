@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from cpod_common import scenarios
+from cpod_common import run_console, scenarios
 from cpod_common.keys import Keys
 from cpod_common.launcher import RunLog, finite_or_null
 from cpod_common.messages import Control, Decision, LinkStats, MessageError, RunManifest, Tick, decode_as, encode
@@ -265,7 +265,7 @@ class WorldNode:
         if not quiet:
             print(f"scenario {sc.name}, seed {self.args.seed}: distributed {self.args.clock} world, run {self.args.run_id}",
                   flush=True)
-            print("   t[s]  " + "  ".join(f"{v:>16s}" for v in w.ids) + "   ego-iov gap[m]", flush=True)
+            print(run_console.header(w.ids), flush=True)
         t0 = monotonic()
         self.wall_start = time.perf_counter()
         self.started = True
@@ -342,9 +342,7 @@ class WorldNode:
                                   decision is not None, w.s[self.ego] >= self.goal_s, w.states[self.ego].speed,
                                   w.states[self.iov].speed if self.iov is not None else None)
             if not quiet and w.tick % per_second == 0:
-                cells = "  ".join(f"s={w.s[v]:6.1f} v={w.states[v].speed:4.1f}" for v in w.ids)
-                gap = clearance if clearance is not None else float("nan")
-                print(f"  {w.t:5.1f}  {cells}   {gap:6.1f}", flush=True)
+                print(run_console.line(w.t, w, w.ids, clearance, self.in_force), flush=True)
             if not lockstep:
                 self.wait_for(lambda: False, t0 + (k + 1) * w.dt)  # hold the wall clock; late Controls are stale
         return True

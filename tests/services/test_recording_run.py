@@ -16,7 +16,7 @@ WALL_FIELDS = {"wall_s", "realtime_factor", "run_id", "manifest", "decisions"}
 def run(tmp_path, name, *extra):
     out = tmp_path / name
     path = fast_scenario("t_junction", tmp_path)
-    r = cpod("run", "--scenario", str(path), "--mode", "cpod", "--seed", "0", "--out", str(out), "--quiet",
+    r = cpod("run", "--scenario", str(path), "--ego-mode", "cpod", "--seed", "0", "--out", str(out), "--quiet",
              "--run-id", run_id(name), *extra, timeout=180)
     assert r.returncode == 0, f"cpod run failed:\n{r.stdout}\n{r.stderr}"
     return out, r, json.loads((out / "results.json").read_text())
@@ -38,6 +38,8 @@ def test_the_run_merges_every_services_recording_and_prints_how_to_open_it(recor
         assert (out / f"{service}.rrd").is_file()
     merged = out / "recording.rrd"
     assert f"recording: {merged}" in r.stdout and f"rerun {merged}" in r.stdout
+    # and the command that works with no display: the viewer served to a browser
+    assert f"headless (no display): " in r.stdout and f"rerun --serve-web {merged}" in r.stdout
     from rerun.chunk import RrdReader
 
     reader = RrdReader(str(merged))
