@@ -467,10 +467,9 @@ def read_csv(path: Path) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------------------ statistics
-def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
-    """Mean, sample std and the two-sided t interval over the finite values (NaNs are left out)."""
-    from scipy import stats
-
+def _mean_and(values: Iterable[float], interval: Callable) -> dict:
+    """Mean, sample std and ``interval(x, mean, std) -> (low, high)`` over the finite values (NaNs left out);
+    no interval for fewer than two values."""
     x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
     n = len(x)
     if n == 0:
@@ -479,8 +478,19 @@ def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
     if n == 1:
         return {"n": 1, "mean": mean, "std": None, "ci": [None, None]}
     std = float(x.std(ddof=1))
-    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1)) * std / math.sqrt(n)
-    return {"n": n, "mean": mean, "std": std, "ci": [mean - half, mean + half]}
+    lo, hi = interval(x, mean, std)
+    return {"n": n, "mean": mean, "std": std, "ci": [lo, hi]}
+
+
+def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
+    """Mean, sample std and the two-sided Student's t interval (benchmarks.planner's paired differences)."""
+    from scipy import stats
+
+    def t(x, mean, std):
+        half = float(stats.t.ppf(0.5 + confidence / 2, len(x) - 1)) * std / math.sqrt(len(x))
+        return mean - half, mean + half
+
+    return _mean_and(values, t)
 
 
 def situation_summary(rows: list[dict]) -> dict:
@@ -499,30 +509,24 @@ def situation_summary(rows: list[dict]) -> dict:
 
 
 def bootstrap_mean(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
-    """Mean, sample std and a BCa bootstrap interval of the mean over the finite values (NaNs left out).
+    """Mean, sample std and a BCa bootstrap interval of the mean, resampled from BOOTSTRAP_SEED.
 
     Unlike Student's t, the interval stays within what the trials can average to: a share within [0, 1],
-    bytes at least 0 (a t-interval gave ACTIVE shares of [-0.44, 1.51]). Resampled from BOOTSTRAP_SEED."""
+    bytes at least 0 (a t-interval gave ACTIVE shares of [-0.44, 1.51])."""
     from scipy import stats
 
-    x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
-    n = len(x)
-    if n == 0:
-        return {"n": 0, "mean": None, "std": None, "ci": [None, None]}
-    mean = float(x.mean())
-    if n == 1:
-        return {"n": 1, "mean": mean, "std": None, "ci": [None, None]}
-    std = float(x.std(ddof=1))
-    if np.ptp(x) == 0.0:  # every trial the same: nothing to resample
-        return {"n": n, "mean": mean, "std": std, "ci": [mean, mean]}
-    res = stats.bootstrap((x,), np.mean, confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
-                          method="BCa", rng=np.random.default_rng(BOOTSTRAP_SEED))
-    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa degenerate (a few distinct values): percentiles
-        res = stats.bootstrap((x,), np.mean, confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
-                              method="percentile", rng=np.random.default_rng(BOOTSTRAP_SEED))
-        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    return {"n": n, "mean": mean, "std": std, "ci": [max(lo, float(x.min())), min(hi, float(x.max()))]}
+    def resampled(x, mean, std):
+        if np.ptp(x) == 0.0:  # every trial the same: nothing to resample
+            return mean, mean
+        for method in ("BCa", "percentile"):  # BCa degenerates on a few distinct values: then percentiles
+            ci = stats.bootstrap((x,), np.mean, confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
+                                 method=method, rng=np.random.default_rng(BOOTSTRAP_SEED)).confidence_interval
+            lo, hi = float(ci.low), float(ci.high)
+            if math.isfinite(lo) and math.isfinite(hi):
+                break
+        return max(lo, float(x.min())), min(hi, float(x.max()))
+
+    return _mean_and(values, resampled)
 
 
 def wilson(k: int, n: int, confidence: float = CONFIDENCE) -> dict:

@@ -518,6 +518,21 @@ class Inbox:
         return True
 
 
+def stay_while(alive: Callable[[], bool], inbox: Inbox, handle: Callable, stopping: threading.Event,
+               timeout_s: float, then_s: float) -> None:
+    """After a run: handle only liveliness events until ``alive()`` is false (the world's token has gone), at
+    most ``timeout_s``; then wait ``then_s`` more, the time for that process to end."""
+    deadline = time.monotonic() + timeout_s
+    while alive() and not stopping.is_set():
+        ev = inbox.get(deadline - time.monotonic())
+        if ev is None:
+            return
+        if ev[0] == "alive":
+            handle(ev)
+    if not alive():
+        stopping.wait(then_s)
+
+
 def install_stop_signals(inbox: Inbox) -> threading.Event:
     """SIGTERM and SIGINT queue a stop; the service then shuts down cleanly and exits 0."""
     stopping = threading.Event()

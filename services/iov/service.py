@@ -41,7 +41,7 @@ from cpod_common.service_agents import AgentUnavailable, make_agent
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_after_world_arg,
                                    add_clock_args, add_transport_args, await_token, close_session,
                                    install_stop_signals, is_put, log, monotonic, open_session, parse_or_exit, payload,
-                                   writable_out_dir)
+                                   stay_while, writable_out_dir)
 
 SERVICE = "iov"
 KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "map": "rx", "raw": "raw", "alive": "alive"}
@@ -312,15 +312,7 @@ class VehicleNode:
     def linger(self, timeout_s: float = AFTER_RUN_S) -> None:
         """After the run, stay until the world's token goes (it is the last to end: compose ends on its exit),
         handling only liveliness; at most ``timeout_s``."""
-        deadline = monotonic() + timeout_s
-        while self.world_alive and not self.stopping.is_set():
-            ev = self.inbox.get(deadline - monotonic())
-            if ev is None:
-                return
-            if ev[0] == "alive":
-                self.handle(ev)
-        if not self.world_alive:  # its token goes as its session closes: give its process the time to end
-            self.stopping.wait(self.args.after_world_s)
+        stay_while(lambda: self.world_alive, self.inbox, self.handle, self.stopping, timeout_s, self.args.after_world_s)
 
     def report(self) -> dict:
         return {"vehicle": self.vid, "v2v_bytes": self.v2v_bytes, "v2v_messages": self.v2v_messages,

@@ -42,9 +42,9 @@ from cpod_common.run_manifest import agree_with_world, manifest_of
 from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup,
-                                   add_after_world_arg, add_clock_args, add_transport_args,
-                                   close_session, install_stop_signals, is_put, log, missing_text, monotonic,
-                                   open_session, parse_or_exit, payload, writable_out_dir)
+                                   add_after_world_arg, add_clock_args, add_transport_args, close_session,
+                                   install_stop_signals, is_put, log, missing_text, monotonic, open_session,
+                                   parse_or_exit, payload, stay_while, writable_out_dir)
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
@@ -295,15 +295,7 @@ class Bridge:
 
     def linger(self, timeout_s: float = AFTER_RUN_S) -> None:
         """After the run, stay until the world's token goes (the world is the last to end), at most ``timeout_s``."""
-        deadline = monotonic() + timeout_s
-        while self.world_alive and not self.stopping.is_set():
-            ev = self.inbox.get(deadline - monotonic())
-            if ev is None:
-                return
-            if ev[0] == "alive":
-                self.handle(ev)
-        if not self.world_alive:  # its token goes as its session closes: give its process the time to end
-            self.stopping.wait(self.args.after_world_s)
+        stay_while(lambda: self.world_alive, self.inbox, self.handle, self.stopping, timeout_s, self.args.after_world_s)
 
     def close(self) -> None:
         close_session(self.session, list(self.tx_subs.values()) + self.subs)

@@ -3,6 +3,7 @@
 No Zenoh session is opened in the pytest process itself (a fork after a session opens hangs the child).
 """
 
+import contextlib
 import json
 import os
 import secrets
@@ -88,6 +89,21 @@ def stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout=10.0):
     return code, time.monotonic() - t
 
 
+@contextlib.contextmanager
+def router_process(*args: str):
+    """A Python Zenoh router (``cpod router`` and its flags) as its own process on a free loopback port; yields
+    the port, and checks that it stopped cleanly."""
+    (port,) = free_ports(1)
+    proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "router", *args, "--listen", f"tcp/127.0.0.1:{port}"],
+                            cwd=ROOT, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_listening(port, proc)
+        yield port
+    finally:
+        code, _ = stop(proc)
+        assert code == 0, proc.stderr.read()
+
+
 FAST_PLANNER = "\n[planner]  # tests: a small DESPOT budget, still deterministic\nmax_trials = 5\nnum_scenarios = 20\nsearch_depth = 10\n"
 
 
@@ -131,4 +147,4 @@ def strip_wall(decisions: list[dict]) -> list[dict]:
 
 
 __all__ = ["free_ports", "PY", "ROOT", "RUN_MODES", "needs_planner", "run_id", "env", "cpod", "run_results",
-           "ego_report", "wait_listening", "stop", "strip_wall"]
+           "ego_report", "wait_listening", "stop", "strip_wall", "router_process"]

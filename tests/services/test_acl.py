@@ -17,7 +17,7 @@ import time
 
 import pytest
 
-from .support import PY, ROOT, env, free_ports, run_id, stop, wait_listening
+from .support import PY, ROOT, env, router_process, run_id
 
 CONFIG = ROOT / "deploy" / "zenoh" / "router.json5"
 CREDENTIALS = ROOT / "deploy" / "zenoh" / "credentials.txt"
@@ -27,16 +27,8 @@ N = 5  # messages of each kind
 
 @pytest.fixture(scope="module")
 def router():
-    (port,) = free_ports(1)
-    proc = subprocess.Popen([PY, "-m", "cpod_common.router", "--config", str(CONFIG),
-                             "--listen", f"tcp/127.0.0.1:{port}"],
-                            cwd=ROOT, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        wait_listening(port, proc)
+    with router_process("--config", str(CONFIG)) as port:
         yield port
-    finally:
-        code, _ = stop(proc)
-        assert code == 0, proc.stderr.read()
 
 
 def probe(name: str, port: int, tmp_path=None) -> dict:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from .support import PY, ROOT, env, free_ports, fast_scenario, run_id, stop, wait_listening
+from .support import PY, ROOT, env, fast_scenario, free_ports, router_process, run_id, stop, wait_listening
 
 BIN = Path(sys.executable).parent
 README = ROOT / "README.md"
@@ -24,15 +24,8 @@ RECIPE_MARK = "<!-- the single-host recipe"
 
 @pytest.fixture
 def router():
-    (port,) = free_ports(1)
-    proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"], cwd=ROOT,
-                            env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        wait_listening(port, proc)
+    with router_process() as port:
         yield port
-    finally:
-        code, _ = stop(proc)
-        assert code == 0, proc.stderr.read()
 
 
 def start(args, port, folder: Path, **extra):
@@ -176,13 +169,7 @@ def test_waiting_services_say_what_for_and_give_up_with_a_hint(router, tmp_path)
 
 def test_a_wrong_login_fails_at_once_not_after_the_timeout(tmp_path):
     """A router that listens and refuses the login is no reason to wait: exit 3 at once."""
-    config = ROOT / "deploy" / "zenoh" / "router.json5"
-    (port,) = free_ports(1)
-    proc = subprocess.Popen([PY, "-m", "cpod_common.router", "--config", str(config), "--listen",
-                             f"tcp/127.0.0.1:{port}"], cwd=ROOT, env=env(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        wait_listening(port, proc)
+    with router_process("--config", str(ROOT / "deploy" / "zenoh" / "router.json5")) as port:
         wrong = tmp_path / "wrong"
         wrong.write_text("nope\n")
         t0 = time.monotonic()
@@ -190,5 +177,3 @@ def test_a_wrong_login_fails_at_once_not_after_the_timeout(tmp_path):
                     tmp_path, CPOD_RUN_ID=run_id("login"))
         code, err = finish(iov)
         assert code == 3 and time.monotonic() - t0 < 10 and "waiting for" not in err, err
-    finally:
-        stop(proc)
