@@ -231,6 +231,11 @@ class VehicleNode:
         if smap is None:
             self.rejected.add("rx", reason, detail)
             return
+        now = self.world_tick * self.scenario.sim.dt
+        if now - smap.t > self.gate.max_age_s + 1e-9:  # too old to be used already (a replayed genuine map): not metered
+            self.rejected.add("rx", "stale", f"{src} map of t={smap.t:g} s on arrival at t={now:g} s "
+                                             f"(max age {self.gate.max_age_s:g} s)")
+            return
         self.v2v_bytes += len(data)
         self.v2v_messages += 1
         if self.latency_probe:
