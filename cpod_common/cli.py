@@ -4,6 +4,7 @@
     cpod run --scenario t_junction       run one trial and write DIR/results.json
     cpod eval --scenario t_junction      paired trials per mode: DIR/trials.csv, DIR/summary.json
     cpod report DIR                      the figures of an eval folder
+    cpod router                          a Zenoh router on tcp/127.0.0.1:7447, for services started by hand
 
 ``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
 peer to peer over Zenoh on loopback, waits for the run to end and prints its summary. ``--in-process`` runs
@@ -15,21 +16,24 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import secrets
 import sys
 import time
 from pathlib import Path
 
-from . import eval_cli, scenarios
+from . import eval_cli, run_console, scenarios
+from .command_line import OneLineParser, VersionAction
 from .keys import validate_run_id
 from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
                        recording_outcome)
+from .out_folder import OutFolderError, writable_folder
 from .transport import nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
+from .versions import version_line
 
 RUN_TIMEOUT_S = 600.0  # a local run that has not finished by then is stopped [s]
+SCENARIO_COLUMNS = ("name", "description", "file")
 
 
 def _run_id(text: str) -> str:
@@ -40,13 +44,16 @@ def _run_id(text: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cpod", description="Cooperative perception on demand.")
+    parser = OneLineParser(prog="cpod", description="Cooperative perception on demand.")
+    parser.add_argument("--version", action=VersionAction, version=version_line())
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("scenarios", help="list the scenarios available by name")
     run = sub.add_parser("run", help="run one trial of a scenario, every vehicle its own process")
     run.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
-    run.add_argument("--mode", choices=EGO_MODES, default=None,
+    run.add_argument("--ego-mode", choices=EGO_MODES, default=None,
                      help="the ego's decision mode (default: cpod once the planner is there, else driver)")
+    run.add_argument("--mode", choices=EGO_MODES, default=None, dest="deprecated_mode",
+                     help="deprecated: the same as --ego-mode (a service's --mode is its Zenoh mode)")
     run.add_argument("--seed", type=nonneg_int_arg, default=0, help="selects the trial and seeds all noise")
     run.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                      help="lockstep: deterministic, as fast as the services go; realtime: ticks on the wall clock")
@@ -62,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-recording", action="store_true",
                      help="no Rerun recording (by default DIR/recording.rrd, merged from every service's own .rrd)")
     eval_cli.add_subcommands(sub)  # cpod eval, cpod report
+    sub.add_parser("router", add_help=False,  # its own flags: `cpod router --help` (main hands them over)
+                   help="a Zenoh router, by default on tcp/127.0.0.1:7447 where every service connects")
     keygen = sub.add_parser("keygen", help="an Ed25519 key pair per connected vehicle, for signed V2V maps")
     keygen.add_argument("--scenario", default="t_junction", help="a scenario name or a TOML path")
     keygen.add_argument("--out", type=Path, required=True, help="the key directory: <vehicle>.key and <vehicle>.pub")
@@ -81,7 +90,10 @@ def cmd_keygen(args) -> int:
         return 2
     connected = [v.id for v in scenario.vehicles if v.connected]
     try:
-        files = generate(connected, args.out, force=args.force)
+        files = generate(connected, writable_folder(args.out), force=args.force)
+    except OutFolderError as e:
+        print(f"cpod: error: {e}", file=sys.stderr)
+        return 2
     except KeyDirError as e:
         print(f"cpod: error: --out: {e}", file=sys.stderr)
         return 2
@@ -91,9 +103,11 @@ def cmd_keygen(args) -> int:
 
 
 def cmd_scenarios(_args) -> int:
-    for name, path in sorted(scenarios.available().items()):
-        sc = scenarios.load(path)
-        print(f"{name:14s} {sc.description}  ({path})")
+    found = sorted(scenarios.available().items())
+    rows = [(name, scenarios.load(path).description, str(path)) for name, path in found]
+    widths = [max([len(h)] + [len(r[i]) for r in rows]) for i, h in enumerate(SCENARIO_COLUMNS[:2])]
+    for row in [SCENARIO_COLUMNS] + rows:
+        print(f"{row[0]:{widths[0]}s}  {row[1]:{widths[1]}s}  {row[2]}".rstrip())
     return 0
 
 
@@ -117,16 +131,14 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
     log = RunLog()
     if not args.quiet:
         print(f"scenario {scenario.name}, seed {args.seed}: in-process lockstep world, ego mode {mode}")
-        print("   t[s]  " + "  ".join(f"{v:>16s}" for v in ids) + "   ego-iov gap[m]")
+        print(run_console.header(ids))
 
     def on_tick(s: Simulation, controls):
         w = s.world
         decision = getattr(s.agents[s.ego], "last_decision", None)
         log.tick(w.tick - 1, controls, decision if decision is not None and decision.tick == w.tick - 1 else None)
         if not args.quiet and w.tick % per_second == 0:
-            cells = "  ".join(f"s={w.s[v]:6.1f} v={w.states[v].speed:4.1f}" for v in ids)
-            gap = w.clearance(s.ego, s.iov) if s.iov else math.nan
-            print(f"  {w.t:5.1f}  {cells}   {gap:6.1f}")
+            print(run_console.line(w.t, w, ids, w.clearance(s.ego, s.iov) if s.iov else None, decision))
 
     wall = time.perf_counter()
     result = sim.run(on_tick)
@@ -187,10 +199,22 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
 
 
 def cmd_run(args) -> int:
+    if args.deprecated_mode is not None:
+        print("cpod run: --mode is deprecated, use --ego-mode (the services' --mode is the Zenoh mode)",
+              file=sys.stderr)
+        if args.ego_mode not in (None, args.deprecated_mode):
+            print(f"cpod: error: --mode {args.deprecated_mode} and --ego-mode {args.ego_mode} disagree",
+                  file=sys.stderr)
+            return 2
     scenario = scenarios.load(args.scenario)
-    mode = args.mode or default_ego_mode()
+    mode = args.ego_mode or args.deprecated_mode or default_ego_mode()
     run_id = args.run_id or f"{scenario.name}-{args.seed}-{mode}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
     out = args.out or Path("runs") / run_id
+    try:
+        writable_folder(out)
+    except OutFolderError as e:
+        print(f"cpod: error: {e}", file=sys.stderr)
+        return 2
     try:
         if args.in_process:
             from .link_model import services_only
@@ -203,11 +227,16 @@ def cmd_run(args) -> int:
         make_agents(scenario, scenario.draw(args.seed), mode, args.seed)  # a mode that cannot run fails here, once
         return run_distributed(args, scenario, mode, run_id, out)
     except AgentUnavailable as e:
-        print(f"cpod: error: --mode: {e}", file=sys.stderr)
+        print(f"cpod: error: --ego-mode: {e}", file=sys.stderr)
         return 2
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["router"]:
+        from .router import main as router_main
+
+        return router_main(argv[1:], prog="cpod router")
     args = build_parser().parse_args(argv)
     try:
         handler = getattr(args, "handler", None) or {"scenarios": cmd_scenarios, "run": cmd_run}[args.command]

@@ -11,7 +11,7 @@ MODE = "cpod" if EGO_AGENT_ERROR is None else "probe-schedule"  # the ego listen
 SEED = 1
 START_DELAY_S = 10.0  # the world waits this long before tick 0, so the attack is on from the first ticks
 # fields that differ between any two runs, or that an attack changes by design
-ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
+ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "manifest", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
                "stale_controls", "rejected"}
 
 
@@ -19,7 +19,7 @@ def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, s
     """(results.json, ego.json, the hostile's report, the run folder) of one run under attack."""
     out = folder / tag
     path = fast_scenario("t_junction", folder)
-    run = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--mode", mode, "--seed",
+    run = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--ego-mode", mode, "--seed",
                             str(seed), "--out", str(out), "--quiet", "--no-recording", "--run-id", run_id(tag)],
                            cwd=ROOT, env={**env(), "CPOD_START_DELAY_S": str(START_DELAY_S)},
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

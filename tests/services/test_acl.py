@@ -17,7 +17,7 @@ import time
 
 import pytest
 
-from .support import PY, ROOT, env, free_ports, run_id, stop, wait_listening
+from .support import PY, ROOT, env, router_process, run_id
 
 CONFIG = ROOT / "deploy" / "zenoh" / "router.json5"
 CREDENTIALS = ROOT / "deploy" / "zenoh" / "credentials.txt"
@@ -27,16 +27,8 @@ N = 5  # messages of each kind
 
 @pytest.fixture(scope="module")
 def router():
-    (port,) = free_ports(1)
-    proc = subprocess.Popen([PY, "-m", "cpod_common.router", "--config", str(CONFIG),
-                             "--listen", f"tcp/127.0.0.1:{port}"],
-                            cwd=ROOT, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        wait_listening(port, proc)
+    with router_process("--config", str(CONFIG)) as port:
         yield port
-    finally:
-        code, _ = stop(proc)
-        assert code == 0, proc.stderr.read()
 
 
 def probe(name: str, port: int, tmp_path=None) -> dict:
@@ -170,8 +162,11 @@ def _probe_forge(port: int, keys) -> dict:
             sub("ego", "sensors/ego", s["ego"], keys.sensors("ego")),
             sub("ego", "tick", s["ego"], keys.tick()),
             sub("ego", "rx/ego/iov", s["ego"], keys.v2v_rx("ego", "iov")),
+            # history: the tokens already there too, as the world's own subscriber takes them. Without it, a token
+            # the router took before this declaration reached it was never delivered (seen once, under load)
             s["world"].liveliness().declare_subscriber(
-                keys.alive_all(), lambda smp: got["world"]["alive"].append(str(smp.key_expr).split("/", 2)[2]))]
+                keys.alive_all(), lambda smp: got["world"]["alive"].append(str(smp.key_expr).split("/", 2)[2]),
+                history=True)]
     forged = {"control/ego": keys.control("ego"), "decision/ego": keys.decision("ego"),
               "sensors/ego": keys.sensors("ego"), "tick": keys.tick(), "rx/ego/iov": keys.v2v_rx("ego", "iov"),
               "tx/hidden": keys.v2v_tx("hidden")}
