@@ -30,10 +30,10 @@ from .intention import Intention
 PARAM_NAMES = ("step_s", "accel", "decel", "comfort_decel", "ego_length", "crash_margin", "r_goal", "r_crash",
                "crash_speed_weight", "r_action", "k_speed", "v_max", "r_comm", "r_intention", "r_ttc",
                "ttc_threshold_s", "p_yield", "speed_gain", "max_accel", "brake", "min_gap", "time_headway",
-               "yield_margin_s", "accel_noise", "speed_bin")
+               "yield_margin_s", "accel_noise", "speed_bin", "intention_switch")
 (P_DT, P_ACCEL, P_DECEL, P_COMFORT, P_LEN, P_CRASH_MARGIN, P_R_GOAL, P_R_CRASH, P_CRASH_SPEED, P_R_ACTION, P_K_SPEED,
  P_V_MAX, P_R_COMM, P_R_INTENTION, P_R_TTC, P_TTC, P_P_YIELD, P_GAIN, P_MAX_ACCEL, P_BRAKE, P_MIN_GAP, P_HEADWAY,
- P_YIELD_MARGIN, P_NOISE, P_SPEED_BIN) = range(len(PARAM_NAMES))
+ P_YIELD_MARGIN, P_NOISE, P_SPEED_BIN, P_SWITCH) = range(len(PARAM_NAMES))
 
 ACCELERATE, DECELERATE, CONSTANT = 0, 1, 2
 AGGRESSIVE = int(Intention.AGGRESSIVE)
@@ -226,6 +226,10 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
             nxt[i, c] = S1[j + 1]
             nxt[i, c + 1] = V1[j + 1]
             nxt[i, c + 2] = cur[i, c + 2]
+            # the tracker's switching, where the model has it: a vehicle may change its mind mid-horizon (a car
+            # ahead that suddenly stops), with probability intention_switch a step, to one of the other three
+            if P[P_SWITCH] > 0.0 and _uniform(ui, 2 * m + 1 + j) < P[P_SWITCH]:
+                nxt[i, c + 2] = (I[j + 1] + 1 + np.int64(3.0 * _uniform(ui, 3 * m + 1 + j))) % 4
             nxt[i, c + 3] = cur[i, c + 3]
         # rewards, paper §IV-B-5
         crash = False

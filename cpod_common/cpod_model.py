@@ -84,6 +84,9 @@ class CpodConfig:
     accel_noise: float = 0.3  # uniform noise on obstacle acceleration, ± [m/s²]
     # observation bins
     speed_bin: float = 1.0  # [m/s]
+    # a vehicle's chance a step to change its intention (to one of the other three); 0 is the paper's constant
+    # intention while planning; occlusion "hypotheses" plans with the tracker's switch_prob [-]
+    intention_switch: float = 0.0
 
     @classmethod
     def from_table(cls, table: dict) -> "CpodConfig":

@@ -230,3 +230,20 @@ def test_the_rollout_driver_never_buys_the_map(setting):
                           ego_s=90.0, ego_v=7.0)
     states = stopping.initial_particles(50, np.random.default_rng(5))
     assert (stopping.default_action(states, groups, w) < 3).all()  # 3 * DEACTIVE + a_acc
+
+
+@pytest.mark.parametrize("switch", [0.0, 0.2])
+def test_a_vehicle_changes_its_intention_only_at_the_configured_rate(setting, switch):
+    """The paper's vehicles keep their intention while planning; "hypotheses" plans with the tracker's
+    switching, and a switch always lands on another of the three intentions."""
+    from dataclasses import replace
+    iov = ("iov", "minor_to_east", 110.0, 5.0, NORMAL, True)
+    base = make_model(setting, [iov])
+    model = CpodModel(base.ctx, base.tables, replace(CpodConfig(), intention_switch=switch))
+    rng = np.random.default_rng(3)
+    n = 4000
+    before = model.initial_particles(n, rng)
+    after = model.step(before, action_of(DEACTIVE, CONSTANT), rng.random(n)).next_states
+    changed = after[:, 4] != before[:, 4]
+    assert set(np.unique(after[:, 4])) <= {0.0, 1.0, 2.0, 3.0}
+    assert abs(changed.mean() - switch) < 0.03
