@@ -4,7 +4,8 @@
     python -m benchmarks.planner --occlusion paper,hypotheses   # ... for each model of what the ego cannot see
     python -m benchmarks.planner --sweep --trials 20   # wall budgets 0.05 … 0.4 s and the default trial budget
 
-Timing runs whole in-process trials (fixed seeds) and records every decision's planning time. The sweep
+Timing runs whole in-process trials (fixed seeds) and records every decision's time: the ego's whole
+``decide`` (map merge, beliefs, occluded-traffic hypotheses and the DESPOT search), not the search alone. The sweep
 runs each budget, and the scenario's own trial budget, on the same drawn situations (seeds 0 … trials-1), in
 cpod mode, and sets each one's BOC against the largest budget's, seed by seed. Speed is shared-machine
 wall time: quote medians and ratios from one run.
@@ -33,10 +34,19 @@ def run_trial(name: str, seed: int, planner: PlannerConfig | None, mode: str = "
     trial = scenario.draw(seed)
     agents = default_agents(scenario, trial)
     ctx = RoadContext.build(scenario)
-    agents["ego"] = EgoAgent(scenario, trial.vehicles["ego"], mode=mode, seed=seed, planner=planner,
-                             road_context=ctx)
+    ego = EgoAgent(scenario, trial.vehicles["ego"], mode=mode, seed=seed, planner=planner, road_context=ctx)
+    whole = []  # the whole decision: map merge, beliefs, occluded-traffic hypotheses and the search
+
+    def timed_decide(frame, _decide=ego.decide):
+        t0 = time.perf_counter()
+        d = _decide(frame)
+        whole.append(time.perf_counter() - t0)
+        return d
+
+    ego.decide = timed_decide
+    agents["ego"] = ego
     result = Simulation(scenario, seed, agents=agents, trial=trial).run()
-    return result.metrics, [d.planner.time_s for d in result.decisions], [d.planner.trials for d in result.decisions]
+    return result.metrics, whole, [d.planner.trials for d in result.decisions]
 
 
 def timing(names, seeds, jobs, occlusions=(None,)):

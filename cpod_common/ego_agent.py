@@ -59,8 +59,9 @@ class PlannerConfig:
     relevance_m: float = 100.0  # vehicles farther than this from the ego stay out of the model
     # what the ego does not see: "paper" models only the extended map's vehicles (paper §IV-B-2); "hypotheses"
     # adds vehicles tracked but unseen now and hypotheses of unseen traffic ([[traffic]]), and observes in the
-    # tree what the ego and, after an ACTIVE step, the IOV would see (cpod_common.occluded_vehicles)
-    occlusion: str = "paper"
+    # tree what the ego and, after an ACTIVE step, the IOV would see (cpod_common.occluded_vehicles). The
+    # default is "hypotheses", chosen on the development seeds 0-99 (README: Results)
+    occlusion: str = "hypotheses"
     track_memory_s: float = 6.0  # "hypotheses": a tracked vehicle unseen this long leaves the model [s]
     model: CpodConfig = field(default_factory=CpodConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)

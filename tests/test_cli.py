@@ -17,7 +17,11 @@ def test_scenarios_lists_both():
 
 
 def test_run_prints_a_line_per_second_and_writes_results(tmp_path):
-    r = cpod("run", "--scenario", "t_junction", "--seed", "3", "--out", str(tmp_path))
+    # the paper's occlusion model, whose cpod shares the IOV's map for a while on this seed
+    from cpod_common import scenarios
+    paper = tmp_path / "t_junction.toml"
+    paper.write_text(scenarios.resolve("t_junction").read_text() + '\n[planner]\nocclusion = "paper"\n')
+    r = cpod("run", "--scenario", str(paper), "--seed", "3", "--out", str(tmp_path / "out"))
     assert r.returncode == 0, r.stderr
     lines = [l for l in r.stdout.splitlines() if l.strip()[:1].isdigit()]
     assert len(lines) >= 10
@@ -27,7 +31,7 @@ def test_run_prints_a_line_per_second_and_writes_results(tmp_path):
     assert all(a in ("ACCELERATE", "DECELERATE", "CONSTANT") and c in ("ACTIVE", "DEACTIVE") and 0 <= float(p) <= 1
                for a, c, p in acts), acts
     assert {c for _, c, _ in acts} == {"ACTIVE", "DEACTIVE"}  # seed 3 shares the IOV's map for a while
-    res = json.loads((tmp_path / "results.json").read_text())
+    res = json.loads((tmp_path / "out" / "results.json").read_text())
     for key in ("scenario", "seed", "ticks", "collisions", "boc_m", "moc_m", "time_to_goal_s", "active_share"):
         assert key in res
     assert res["scenario"] == "t_junction" and res["seed"] == 3 and res["collisions"] == 0

@@ -7,7 +7,7 @@ import pytest
 
 from cpod_common import scenarios
 from cpod_common.cpod_model import ACTIVE, DEACTIVE, CpodModel
-from cpod_common.ego_agent import EgoAgent
+from cpod_common.ego_agent import EgoAgent, PlannerConfig
 from cpod_common.pomdp.despot import Despot, DespotConfig
 from cpod_common.intention import Intention
 from cpod_common.road_context import RoadContext
@@ -42,10 +42,13 @@ intention = { NORMAL = 1.0 }
 """
 
 
-def run(scenario, seed, mode, ctx=None):
+def run(scenario, seed, mode, ctx=None, occlusion=None):
     trial = scenario.draw(seed)
     agents = default_agents(scenario, trial)
-    agents["ego"] = EgoAgent(scenario, trial.vehicles["ego"], mode=mode, seed=seed, road_context=ctx)
+    planner = PlannerConfig.from_table(scenario.planner)
+    if occlusion is not None:
+        planner = dataclasses.replace(planner, occlusion=occlusion)
+    agents["ego"] = EgoAgent(scenario, trial.vehicles["ego"], mode=mode, seed=seed, road_context=ctx, planner=planner)
     return Simulation(scenario, seed, agents=agents, trial=trial).run()
 
 
@@ -55,12 +58,13 @@ def tj_ctx(t_junction, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def tj_runs(t_junction, tj_ctx):
-    return {mode: run(t_junction, 0, mode, tj_ctx) for mode in ("cpod", "cpwo")}
+def tj_paper_runs(t_junction, tj_ctx):
+    return {mode: run(t_junction, 0, mode, tj_ctx, occlusion="paper") for mode in ("cpod", "cpwo")}
 
 
-def test_t_junction_cpod_activates_after_the_iov_slows(tj_runs):
-    cpod, cpwo = tj_runs["cpod"], tj_runs["cpwo"]
+def test_t_junction_paper_cpod_activates_after_the_iov_slows(tj_paper_runs):
+    """The paper's model (occlusion "paper"): the decision to share comes from R_intention and R_TTC."""
+    cpod, cpwo = tj_paper_runs["cpod"], tj_paper_runs["cpwo"]
     assert cpod.collisions == [] and cpwo.collisions == []
     decisions = cpod.decisions
     first = next(i for i, d in enumerate(decisions) if d.a_cpod == "ACTIVE")
@@ -75,11 +79,20 @@ def test_t_junction_cpod_activates_after_the_iov_slows(tj_runs):
     assert cpwo.metrics["v2v_bytes"] == 0 and all(d.a_cpod == "DEACTIVE" for d in cpwo.decisions)
 
 
-def test_single_lane_sudden_stop_cpod_activates_and_stops_without_collision(single_lane):
-    result = run(single_lane, 0, "cpod")
+def test_single_lane_sudden_stop_paper_cpod_activates_and_stops_without_collision(single_lane):
+    result = run(single_lane, 0, "cpod", occlusion="paper")
     assert result.collisions == []
     assert any(d.a_cpod == "ACTIVE" for d in result.decisions)
     assert result.trajectory[-1]["ego"][2] < 0.1  # stopped behind the stopped IOV
+    assert result.metrics["moc_m"] > 0.5
+
+
+def test_single_lane_sudden_stop_default_cpod_stops_without_collision(single_lane):
+    """The default model (occlusion "hypotheses", chosen on the development seeds) on the same trial."""
+    assert PlannerConfig.from_table(single_lane.planner).occlusion == "hypotheses"
+    result = run(single_lane, 0, "cpod")
+    assert result.collisions == []
+    assert result.trajectory[-1]["ego"][2] < 0.1
     assert result.metrics["moc_m"] > 0.5
 
 

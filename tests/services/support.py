@@ -104,7 +104,10 @@ def router_process(*args: str):
         assert code == 0, proc.stderr.read()
 
 
-FAST_PLANNER = "\n[planner]  # tests: a small DESPOT budget, still deterministic\nmax_trials = 5\nnum_scenarios = 20\nsearch_depth = 10\n"
+# tests: a small DESPOT budget, still deterministic; the paper's occlusion model, whose cpod goes ACTIVE part of
+# the time (the metering, hostile and parity tests need maps to flow in cpod mode; "hypotheses" rarely buys one)
+FAST_PLANNER = ("\n[planner]  # tests: a small DESPOT budget, still deterministic\nmax_trials = 5\nnum_scenarios = 20\n"
+                "search_depth = 10\nocclusion = \"paper\"\n")
 
 
 def fast_scenario(name: str, folder: Path) -> Path:
