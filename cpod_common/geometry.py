@@ -121,3 +121,26 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> bool:
         if np.any((pa.max(0) < pb.min(0)) | (pb.max(0) < pa.min(0))):
             return False
     return True
+
+
+def inset_polygon(polygon, distance: float) -> np.ndarray:
+    """The ``(M, 2)`` polygon with every edge moved ``distance`` [m] inward (outward when negative), corners
+    mitred: a building set back from the streets along all its walls. Raises ValueError when the inset turns an
+    edge around (the polygon is too thin for it)."""
+    p = np.asarray(polygon, dtype=float).reshape(-1, 2)
+    edges = np.roll(p, -1, axis=0) - p
+    area2 = float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    if area2 == 0.0 or np.any(lengths == 0.0):
+        raise ValueError("the polygon has no area or a repeated corner")
+    unit = edges / lengths[:, None]
+    inward = np.sign(area2) * np.stack([-unit[:, 1], unit[:, 0]], axis=1)  # left of a counter-clockwise edge
+    before, after = np.roll(inward, 1, axis=0), inward  # the normals of the edges into and out of each corner
+    cos = np.sum(before * after, axis=1)
+    if np.any(cos <= -1.0 + 1e-9):
+        raise ValueError("the polygon turns back on itself")
+    out = p + distance * (before + after) / (1.0 + cos)[:, None]
+    moved = np.roll(out, -1, axis=0) - out
+    if np.any(np.sum(moved * edges, axis=1) <= 0.0):
+        raise ValueError(f"an inset of {distance:g} m turns an edge around: the polygon is too thin")
+    return out

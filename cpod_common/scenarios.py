@@ -24,6 +24,7 @@ import numpy as np
 from .driver_model import DriverParams
 from .intention import Intention
 from .sensing import SensorConfig
+from .geometry import inset_polygon
 from .roads import Building, Lane, Polyline, RoadNetwork, arc_points
 
 # the scenarios shipped with cpod: inside an installed package (package data, pyproject.toml), else the source
@@ -497,6 +498,9 @@ SCHEMA: dict[str, TableSpec] = {spec.path: spec for spec in (
     TableSpec("buildings[]", "A building: a polygon that hides what is behind it from every sensor.", (
         Field("id", ID, "the building's id", required=True),
         Field("polygon", POINTS, "its outline, at least three [x, y] corners", "m", required=True, min_len=3),
+        Field("setback_m", NUMBER, "every wall stands this much further back, inside the outline (negative: further "
+                                   "out), corners mitred: how far the building stands from the streets it hides",
+              "m", 0.0, lo=-100.0, hi=100.0),
     )),
     TableSpec("vehicles[]", "A vehicle. Its start, speed and intention are drawn per trial from the seed, in file "
                             "order.", (
@@ -569,13 +573,24 @@ def resolve(name_or_path: str | os.PathLike) -> Path:
 def load(name_or_path: str | os.PathLike) -> Scenario:
     """Load and validate a scenario; raises :class:`ScenarioError` naming the file and the field at fault."""
     path = resolve(name_or_path)
-    file = str(path)
+    return from_data(read_toml(path), path)
+
+
+def read_toml(path: Path) -> dict:
+    """A scenario file's TOML as it is, unchecked; ScenarioError when it is no TOML or cannot be read."""
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{file}: not valid TOML: {e}") from None
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
     except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{file}: cannot read: {e}") from None
+        raise ScenarioError(f"{path}: cannot read: {e}") from None
+
+
+def from_data(raw: dict, path: Path) -> Scenario:
+    """The scenario of a file's TOML ``raw`` (read from ``path``, or changed since: a sweep's grid point),
+    checked key by key as :func:`load` checks a file; ``path`` names it in the errors."""
+    path = Path(path)
+    file = str(path)
     top = _Table(file, "", raw, SCHEMA[""])
     name = top.str_("name", default=path.stem)
     description = top.str_("description")
@@ -679,7 +694,13 @@ def load(name_or_path: str | os.PathLike) -> Scenario:
     buildings = []
     for t in top.tables("buildings"):
         bid = t.str_("id")
-        buildings.append(Building(bid, t.points("polygon")))
+        polygon, setback = t.points("polygon"), t.num("setback_m")
+        if setback != 0.0:  # at the default the polygon stays exactly as written
+            try:
+                polygon = inset_polygon(polygon, setback)
+            except ValueError as e:
+                t.fail(str(e), "setback_m")
+        buildings.append(Building(bid, polygon))
         t.done()
 
     try:

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -49,3 +50,16 @@ def test_box_overlap():
     assert boxes_overlap(a, box_corners(4.0, 0.5, 0.3, 4.5, 1.8)[0])
     assert not boxes_overlap(a, box_corners(5.0, 0.0, 0.0, 4.5, 1.8)[0])
     assert not boxes_overlap(a, box_corners(0.0, 2.0, 0.0, 4.5, 1.8)[0])
+
+
+def test_an_inset_moves_every_wall_inward_and_refuses_to_turn_one_around():
+    from cpod_common.geometry import inset_polygon
+
+    square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4.0]])
+    for poly in (square, square[::-1]):  # either winding
+        inner = inset_polygon(poly, 1.0)
+        assert sorted(map(tuple, inner)) == [(1.0, 1.0), (1.0, 3.0), (9.0, 1.0), (9.0, 3.0)]
+    outer = inset_polygon(square, -0.5)
+    assert outer.min(axis=0).tolist() == [-0.5, -0.5] and outer.max(axis=0).tolist() == [10.5, 4.5]
+    with pytest.raises(ValueError, match="too thin"):
+        inset_polygon(square, 2.5)  # 4 m wide: walls 2.5 m in from each side cross

@@ -92,3 +92,21 @@ def test_maps_go_out_at_the_decision_rate_unless_the_file_says_otherwise(tmp_pat
 
 def test_only_the_single_lane_ends_when_resolved(t_junction, single_lane):
     assert single_lane.sim.resolve_standstill == 3.0 and t_junction.sim.resolve_standstill is None
+
+
+def test_a_building_set_back_leaves_the_shipped_ones_exactly_as_drawn(t_junction, tmp_path):
+    raw = scenarios.read_toml(scenarios.resolve("t_junction"))
+    polygon = np.array(raw["buildings"][0]["polygon"], dtype=float)
+    assert np.array_equal(t_junction.network.buildings[0].polygon, polygon)  # no setback_m: bit for bit
+    raw["buildings"][0]["setback_m"] = 2.0
+    moved = scenarios.from_data(raw, tmp_path / "t.toml").network.buildings[0].polygon
+    assert moved[0].tolist() == [-5.5, -14.0]  # the corner at the minor road: 2 m further west and south
+    raw["buildings"][0]["setback_m"] = 60.0  # the building is 108 m by 66.5 m
+    with pytest.raises(ScenarioError, match=r"t\.toml: buildings\[0\]\.setback_m: an inset of 60 m turns an edge"):
+        scenarios.from_data(raw, tmp_path / "t.toml")
+
+
+def test_from_data_is_load_of_the_same_toml(t_junction):
+    path = scenarios.resolve("t_junction")
+    again = scenarios.from_data(scenarios.read_toml(path), path)
+    assert again.draw(3) == t_junction.draw(3) and again.link == t_junction.link and again.name == t_junction.name
