@@ -3,7 +3,8 @@
     cpod scenarios                       list the scenarios available by name
     cpod run --scenario t_junction       run one trial and write DIR/results.json
     cpod eval --scenario t_junction      paired trials per mode: DIR/trials.csv, DIR/summary.json
-    cpod report DIR                      the figures of an eval folder
+    cpod sweep --vary KEY=LO:HI:N        a paired eval at every point of a grid: DIR/points.csv, DIR/pairs.csv
+    cpod report DIR                      the figures of an eval or a sweep folder
     cpod router                          a Zenoh router on tcp/127.0.0.1:7447, for services started by hand
 
 ``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
@@ -21,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import eval_cli, run_console, scenarios
+from . import eval_cli, run_console, scenarios, sweep_cli
 from .command_line import OneLineParser, VersionAction
 from .keys import validate_run_id
 from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
@@ -69,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-recording", action="store_true",
                      help="no Rerun recording (by default DIR/recording.rrd, merged from every service's own .rrd)")
     eval_cli.add_subcommands(sub)  # cpod eval, cpod report
+    sweep_cli.add_subcommand(sub)  # cpod sweep
     sub.add_parser("router", add_help=False,  # its own flags: `cpod router --help` (main hands them over)
                    help="a Zenoh router, by default on tcp/127.0.0.1:7447 where every service connects")
     keygen = sub.add_parser("keygen", help="an Ed25519 key pair per connected vehicle, for signed V2V maps")

@@ -86,25 +86,10 @@ class EvalConfig:
 
     def validate(self) -> "scenarios.Scenario":
         """Check the arguments; returns the loaded scenario. Raises EvalError or ScenarioError (one line)."""
-        if not self.modes:
-            raise EvalError("--modes: give at least one mode")
-        for m in self.modes:
-            if m not in EGO_MODES:
-                raise EvalError(f"--modes: unknown mode {m!r}; expected some of {', '.join(EGO_MODES)}")
-        if len(set(self.modes)) != len(self.modes):
-            raise EvalError(f"--modes: a mode is repeated in {','.join(self.modes)}")
-        if not isinstance(self.trials, int) or self.trials < 1:
-            raise EvalError(f"--trials: expected a positive number of trials, got {self.trials}")
-        if not isinstance(self.jobs, int) or self.jobs < 1:
-            raise EvalError(f"--jobs: expected at least 1 job, got {self.jobs}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise EvalError(f"--seed: expected a non-negative integer, got {self.seed}")
+        check_counts(self.modes, self.trials, self.jobs, self.seed)
         scenario = scenarios.load(self.scenario)
         if self.occlusion is not None:
-            from .ego_agent import OCCLUSION
-
-            if self.occlusion not in OCCLUSION:
-                raise EvalError(f"--occlusion: {self.occlusion!r} is not one of {', '.join(OCCLUSION)}")
+            check_occlusion(self.occlusion)
             if self.distributed:
                 raise EvalError("--occlusion: the services read the scenario file; with --distributed, set "
                                 "[planner] occlusion in it")
@@ -124,6 +109,30 @@ class EvalConfig:
         except OutFolderError as e:
             raise EvalError(str(e)) from None
         return scenario
+
+
+def check_counts(modes: tuple[str, ...], trials: int, jobs: int, seed: int) -> None:
+    """The arguments every paired evaluation takes (``cpod eval``, ``cpod sweep``); EvalError naming the flag."""
+    if not modes:
+        raise EvalError("--modes: give at least one mode")
+    for m in modes:
+        if m not in EGO_MODES:
+            raise EvalError(f"--modes: unknown mode {m!r}; expected some of {', '.join(EGO_MODES)}")
+    if len(set(modes)) != len(modes):
+        raise EvalError(f"--modes: a mode is repeated in {','.join(modes)}")
+    if not isinstance(trials, int) or trials < 1:
+        raise EvalError(f"--trials: expected a positive number of trials, got {trials}")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise EvalError(f"--jobs: expected at least 1 job, got {jobs}")
+    if not isinstance(seed, int) or seed < 0:
+        raise EvalError(f"--seed: expected a non-negative integer, got {seed}")
+
+
+def check_occlusion(occlusion: str) -> None:
+    from .ego_agent import OCCLUSION
+
+    if occlusion not in OCCLUSION:
+        raise EvalError(f"--occlusion: {occlusion!r} is not one of {', '.join(OCCLUSION)}")
 
 
 def with_occlusion(scenario: "scenarios.Scenario", occlusion: str | None) -> "scenarios.Scenario":
@@ -270,9 +279,10 @@ def run_distributed(scenario: "scenarios.Scenario", mode: str, seed: int, out: P
     return res
 
 
-def run_task(task: TrialTask) -> tuple[dict, dict | None]:
-    """One (mode, trial): its CSV row and its trace (None when not kept). Runs in a worker process."""
-    scenario = with_occlusion(_scenario(task.scenario_path), task.occlusion)
+def run_task(task: TrialTask, scenario: "scenarios.Scenario | None" = None) -> tuple[dict, dict | None]:
+    """One (mode, trial): its CSV row and its trace (None when not kept). Runs in a worker process. The scenario
+    is the task's file, unless given (a sweep's grid point, built from the file and its overrides)."""
+    scenario = with_occlusion(scenario or _scenario(task.scenario_path), task.occlusion)
     try:
         if task.distributed:
             res = run_distributed(scenario, task.mode, task.seed, Path(task.out) / "runs" / f"{task.mode}-{task.trial}")
@@ -291,8 +301,8 @@ class Progress:
     every ``every_s`` seconds and one at the end. Silent when disabled."""
 
     def __init__(self, total: int, enabled: bool, stream=None, width: int = 28, tty: bool | None = None,
-                 every_s: float = PROGRESS_EVERY_S):
-        self.total, self.enabled, self.width = total, enabled, width
+                 every_s: float = PROGRESS_EVERY_S, label: str = "eval"):
+        self.total, self.enabled, self.width, self.label = total, enabled, width, label
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
         self.every_s = every_s
@@ -316,7 +326,7 @@ class Progress:
 
     def line(self) -> str:
         fill = int(self.width * self.done / self.total) if self.total else self.width
-        return f"eval [{'#' * fill}{'.' * (self.width - fill)}] {self.counts()}"
+        return f"{self.label} [{'#' * fill}{'.' * (self.width - fill)}] {self.counts()}"
 
     def _write(self, text: str) -> None:
         self.stream.write(text)
@@ -334,15 +344,15 @@ class Progress:
             self._write("\r" + self.line() + "\x1b[K")
         elif time.monotonic() - self.last_line >= self.every_s:
             self.last_line = time.monotonic()
-            self._write(f"eval: {self.counts()}\n")
+            self._write(f"{self.label}: {self.counts()}\n")
 
     def start(self) -> None:
         if self.enabled:
-            self._write(self.line() if self.tty else f"eval: {self.counts()}\n")
+            self._write(self.line() if self.tty else f"{self.label}: {self.counts()}\n")
 
     def close(self) -> None:
         if self.enabled:
-            self._write("\n" if self.tty else f"eval: {self.counts()}\n")
+            self._write("\n" if self.tty else f"{self.label}: {self.counts()}\n")
 
 
 # ------------------------------------------------------------------------------------------ the whole eval
@@ -352,20 +362,23 @@ def tasks_for(cfg: EvalConfig, scenario_path: Path) -> list[TrialTask]:
                       cfg.occlusion) for i in range(cfg.trials) for mode in cfg.modes]
 
 
-def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = lambda: None,
-              on_wait: Callable[[], None] = lambda: None) -> list[tuple[dict, dict | None]]:
-    """Every task, in ``jobs`` spawned worker processes (in this process when jobs is 1 and not distributed);
-    ``on_done`` after each task, ``on_wait`` every PROGRESS_EVERY_S while the workers run."""
+def run_tasks(tasks: list, jobs: int, on_done: Callable[[], None] = lambda: None,
+              on_wait: Callable[[], None] = lambda: None, fn: Callable = run_task,
+              on_result: Callable[[int, object], None] = lambda i, result: None) -> list:
+    """``fn`` (by default :func:`run_task`) of every task, in ``jobs`` spawned worker processes (in this process
+    when jobs is 1); ``on_result(i, result)`` as each task's result comes, then ``on_done``, and ``on_wait`` every
+    PROGRESS_EVERY_S while the workers run. Returns the results in the tasks' order."""
     if jobs == 1:
         out = []
-        for t in tasks:
-            out.append(run_task(t))
+        for i, t in enumerate(tasks):
+            out.append(fn(t))
+            on_result(i, out[-1])
             on_done()
         return out
     results: dict[int, tuple[dict, dict | None]] = {}
     ctx = multiprocessing.get_context("spawn")  # never fork: a Zenoh session may be open somewhere
     with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-        pending = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+        pending = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
         try:
             while pending:
                 done, _ = wait(pending, timeout=PROGRESS_EVERY_S, return_when=FIRST_COMPLETED)
@@ -374,6 +387,7 @@ def run_tasks(tasks: list[TrialTask], jobs: int, on_done: Callable[[], None] = l
                 for f in done:
                     i = pending.pop(f)
                     results[i] = f.result()  # a failed trial raises here
+                    on_result(i, results[i])
                     on_done()
         except BrokenProcessPool as e:
             pool.shutdown(wait=False, cancel_futures=True)
@@ -446,24 +460,28 @@ def fmt_cell(v) -> str:
     return str(v)
 
 
-def rows_to_csv(rows: Iterable[dict]) -> str:
+def rows_to_csv(rows: Iterable[dict], columns: tuple[str, ...] = CSV_COLUMNS) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CSV_COLUMNS)
+    w.writerow(columns)
     for r in rows:
-        w.writerow([fmt_cell(r[c]) for c in CSV_COLUMNS])
+        w.writerow([fmt_cell(r[c]) for c in columns])
     return buf.getvalue()
+
+
+INT_COLUMNS = ("trial", "seed", "collisions", "v2v_bytes")
+
+
+def typed_row(r: dict) -> dict:
+    """A trials.csv row read as text, typed back (NaN for empty floats); KeyError or ValueError when it is not."""
+    return {k: (r[k] if k in TEXT_COLUMNS else int(r[k]) if k in INT_COLUMNS
+                else float(r[k]) if r[k] != "" else math.nan) for k in CSV_COLUMNS}
 
 
 def read_csv(path: Path) -> list[dict]:
     """trials.csv back as rows of typed values (NaN for empty floats)."""
-    ints = {"trial", "seed", "collisions", "v2v_bytes"}
-    rows = []
     with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            rows.append({k: (r[k] if k in TEXT_COLUMNS else int(r[k]) if k in ints
-                             else float(r[k]) if r[k] != "" else math.nan) for k in CSV_COLUMNS})
-    return rows
+        return [typed_row(r) for r in csv.DictReader(f)]
 
 
 # ------------------------------------------------------------------------------------------ statistics

@@ -18,3 +18,50 @@ def t_junction():
 @pytest.fixture(scope="session")
 def single_lane():
     return scenarios.load("single_lane")
+
+
+# A tiny sweep of the small-budget T-junction (tests/test_evaluation.py's small_scenario): a 2 × 2 grid, 2 trials,
+# the three modes the heat maps compare. test_sweep.py runs it on the local pool; test_dask_trials.py on Dask.
+TINY_VARIES = ("vehicles.hidden.speed_mps=9:10:2", "buildings.corner_sw.setback_m=0:2:2")
+TINY_TRIALS = 2
+SWEEP_CSVS = ("trials.csv", "points.csv", "pairs.csv")
+
+
+def sweep_argv(scenario, out, *extra) -> list[str]:
+    argv = ["sweep", "--scenario", str(scenario), "--trials", str(TINY_TRIALS), "--seed", "3", "--out", str(out),
+            "--progress-every-s", "0", "--modes", "cpod,cpwo,cpw"]
+    for v in TINY_VARIES:
+        argv += ["--vary", v]
+    return argv + list(extra)
+
+
+def sweep_cli(*args, timeout=300, popen=False):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CPOD_")}
+    env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, "-m", "cpod_common.sweep_cli", *args]
+    if popen:
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root, env=env)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=root, env=env)
+
+
+@pytest.fixture(scope="session")
+def small_sweep_scenario(tmp_path_factory):
+    from tests.test_evaluation import small_scenario
+
+    return small_scenario(tmp_path_factory.mktemp("sweep-scenario"))
+
+
+@pytest.fixture(scope="session")
+def tiny_sweep(small_sweep_scenario, tmp_path_factory):
+    """The tiny sweep run uninterrupted on 2 local processes: its folder."""
+    out = tmp_path_factory.mktemp("sweep") / "local"
+    r = sweep_cli(*sweep_argv(small_sweep_scenario, out, "--jobs", "2"))
+    assert r.returncode == 0, r.stderr
+    (out / "stdout.txt").write_text(r.stdout)
+    return out
