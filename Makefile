@@ -11,7 +11,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev,plots]"
+	$(PY) -m pip install --quiet -e ".[dev,plots,dask]"
 	$(PY) -m cpod_common.cpod_kernels  # compile the planner's kernels once (~15 s), into numba's cache
 	touch $(STAMP)
 
