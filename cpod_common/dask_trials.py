@@ -12,7 +12,6 @@ same cpod installed: :func:`run_on_cluster` compares each worker's versions with
 
 from __future__ import annotations
 
-import secrets
 from typing import Callable
 
 from .evaluation import EvalError
@@ -64,8 +63,8 @@ def run_on_cluster(client, tasks: list, fn: Callable, on_result: Callable[[int, 
     result comes back (in the order they finish), then ``on_done``. Raises EvalError (one line)."""
     distributed = _distributed()
     with client:
-        run = secrets.token_hex(4)  # this run's task keys, apart from any other client's on the cluster
-        futures = {client.submit(fn, t, key=f"cpod-trial-{run}-{i}", pure=False, retries=retries): i
+        # pure=False: every task gets a key of its own from Dask, apart from any other client's on the cluster
+        futures = {client.submit(fn, t, pure=False, retries=retries): i
                    for i, t in enumerate(tasks)}
         try:
             for future in distributed.as_completed(list(futures), loop=client.loop):

@@ -2,7 +2,6 @@
 an uninterrupted one, and bad arguments refused in one line (exit 2). The tiny sweep is conftest's."""
 
 import csv
-import math
 import signal
 import time
 
@@ -153,4 +152,3 @@ def test_report_of_an_unfinished_sweep_says_so(tmp_path, capsys):
     assert eval_main(["report", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "the sweep has not finished (no points.csv): run it again with --resume" in err
-    assert not math.isnan(0.0)
