@@ -1,6 +1,6 @@
 """``cpod sweep``: register it on the ``cpod`` command with :func:`add_subcommand`.
 
-    cpod sweep --scenario t_junction --vary buildings.corner_sw.setback_m=0:6:4 --vary v2v.bandwidth_kbps=100:6000:3 \\
+    cpod sweep --scenario t_junction --vary buildings.corner_sw.setback_m=0:6:4 --vary vehicles.hidden.speed_mps=8:12:3 \\
         --modes cpod,cpwo,cpw --trials 20 --seed 0 --jobs 2 --out runs/sweep
     cpod sweep ... --scheduler tcp://HOST:8786     the trials on a Dask cluster (pip install 'cpod[dask]')
     cpod sweep ... --resume                        finish a sweep that was stopped: only the missing trials run
@@ -33,7 +33,7 @@ def add_subcommand(subparsers) -> None:
     sw.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
     sw.add_argument("--vary", action="append", default=[], metavar="KEY=LO:HI:N", required=True,
                     help="an axis: N values from LO to HI of a dotted scenario key (vehicles.hidden.speed_mps, "
-                         "buildings.corner_sw.setback_m, v2v.bandwidth_kbps, ...); KEY1,KEY2=LO:HI:N ties keys to "
+                         "buildings.corner_sw.setback_m, v2v.range_m, ...); KEY1,KEY2=LO:HI:N ties keys to "
                          "one axis; repeat for more axes")
     sw.add_argument("--modes", default=",".join(SWEEP_MODES), help="comma-separated ego modes")
     sw.add_argument("--trials", type=_int("a positive number of trials", 1), default=SWEEP_DEFAULT_TRIALS,

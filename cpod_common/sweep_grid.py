@@ -4,7 +4,7 @@
 several keys to one axis (they take the same value: a main road's speed limit and its vehicle's start speed).
 A grid point sets one value of every axis.
 
-A KEY is a dotted path into the scenario's TOML: a table's key (``v2v.bandwidth_kbps``, ``sim.max_time_s``,
+A KEY is a dotted path into the scenario's TOML: a table's key (``v2v.range_m``, ``sim.max_time_s``,
 ``planner.max_trials``), or an entry of an array of tables by its id, then its key (``vehicles.hidden.speed_mps``,
 ``buildings.corner_sw.setback_m``, ``vehicles.hidden.start.eta_offset_s``, ``lanes.main_east_in.speed_limit_mps``;
 a ``[[traffic]]`` entry is named by its lane). The key is looked up in the loader's own schema
@@ -28,6 +28,9 @@ from . import scenarios
 from .scenarios import DIST, INTEGER, NUMBER, SCHEMA, TABLE, TABLES, TYPO_CUTOFF
 
 ENTRY_NAMES = {"traffic[]": "lane"}  # the key that names an entry of an array of tables (else its id)
+# keys that a sweep's in-process trials do not model (the Simulation's link is the paper's: range only), so a
+# range of them would change nothing; loss and delay are refused by value, at any point where they are not 0
+IN_PROCESS_IGNORES = {"v2v.bandwidth_kbps": "the link's bandwidth"}
 SWEEPABLE = (NUMBER, INTEGER, DIST)
 
 
@@ -226,6 +229,9 @@ def build_grid(file: str, raw: dict, varies: list[str]) -> Grid:
             if k in paths:
                 raise SweepError(f"--vary {text}: {k} is varied twice")
             where = locate(raw, k, file)
+            if k in IN_PROCESS_IGNORES:
+                raise SweepError(f"--vary {text}: a sweep runs its trials in-process, which does not model "
+                                 f"{IN_PROCESS_IGNORES[k]} (only the services' bridge does): it would change nothing")
             if where.field is not None and where.field.kind == INTEGER and not all(float(v).is_integer() for v in values):
                 raise SweepError(f"--vary {text}: {k} is an integer, but the range gives {list(values)}")
             paths[k] = where

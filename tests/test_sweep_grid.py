@@ -55,6 +55,8 @@ def test_tied_keys_take_one_value_and_an_integer_range_stays_integer():
     ("planner.max_trial=1:3:2", "planner: unknown key 'max_trial'"),
     ("v2v.loss=0:0.2:2", "--vary v2v.loss=0:0.2:2: at 0.2: its V2V link has loss 0.2, which only the services' "
                          "bridge emulates"),
+    ("v2v.bandwidth_kbps=100:6000:3", "--vary v2v.bandwidth_kbps=100:6000:3: a sweep runs its trials in-process, "
+                                      "which does not model the link's bandwidth"),
 ])
 def test_a_bad_vary_is_refused_naming_it(vary, says):
     with pytest.raises(SweepError) as e:
