@@ -5,7 +5,7 @@ Each one also runs alone, with more options: `python -m benchmarks.<name> --help
 
 import sys
 
-from . import despot, distributed, evaluation, planner, sensing
+from . import despot, distributed, evaluation, planner, sensing, sweep
 
 RUNS = [
     ("sensing with occlusion per tick", sensing.main, []),
@@ -15,6 +15,7 @@ RUNS = [
     ("CPoD planner per decision", planner.main, ["--seeds", "2"]),
     ("distributed lockstep", distributed.main, []),
     ("evaluation wall time", evaluation.main, []),
+    ("sweep: local pool and Dask LocalCluster", sweep.main, ["--trials", "2"]),
 ]
 
 if __name__ == "__main__":
