@@ -73,34 +73,36 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_cli.add_subcommand(sub)  # cpod sweep
     sub.add_parser("router", add_help=False,  # its own flags: `cpod router --help` (main hands them over)
                    help="a Zenoh router, by default on tcp/127.0.0.1:7447 where every service connects")
-    keygen = sub.add_parser("keygen", help="an Ed25519 key pair per connected vehicle, for signed V2V maps")
+    keygen = sub.add_parser("keygen", help="an Ed25519 key pair per service and vehicle: signed maps, link "
+                                           "requests and liveliness tokens")
     keygen.add_argument("--scenario", default="t_junction", help="a scenario name or a TOML path")
-    keygen.add_argument("--out", type=Path, required=True, help="the key directory: <vehicle>.key and <vehicle>.pub")
+    keygen.add_argument("--out", type=Path, required=True, help="the key directory: <id>.key and <id>.pub")
     keygen.add_argument("--force", action="store_true", help="replace keys already there")
     keygen.set_defaults(handler=cmd_keygen)
     return parser
 
 
 def cmd_keygen(args) -> int:
-    """``cpod keygen``: fresh keys for every connected vehicle of the scenario (docs/security.md)."""
+    """``cpod keygen``: fresh keys for every identity of a run of the scenario (docs/security.md)."""
+    from .roster import RosterError, ids
     from .signing import KeyDirError, generate
 
     try:
         scenario = scenarios.load(args.scenario)
-    except scenarios.ScenarioError as e:
+        owners = ids(scenario)
+    except (scenarios.ScenarioError, RosterError) as e:
         print(f"cpod: error: --scenario: {e}", file=sys.stderr)
         return 2
-    connected = [v.id for v in scenario.vehicles if v.connected]
     try:
-        files = generate(connected, writable_folder(args.out), force=args.force)
+        files = generate(owners, writable_folder(args.out), force=args.force)
     except OutFolderError as e:
         print(f"cpod: error: {e}", file=sys.stderr)
         return 2
     except KeyDirError as e:
         print(f"cpod: error: --out: {e}", file=sys.stderr)
         return 2
-    print(f"{len(files) // 2} key pairs for {scenario.name} ({', '.join(connected)}) in {args.out}; give the "
-          f"services --key-dir {args.out} (or CPOD_KEY_DIR); a vehicle needs its own .key, every receiver the .pub")
+    print(f"{len(files) // 2} key pairs for {scenario.name} ({', '.join(owners)}) in {args.out}; give the "
+          f"services --key-dir {args.out} (or CPOD_KEY_DIR); each service needs its own .key and every .pub")
     return 0
 
 

@@ -8,21 +8,24 @@ runs can share one Zenoh network::
     {ns}/vehicle/{vid}/decision     ego -> recorders   Decision
     {ns}/v2v/tx/{src}               vehicle -> bridge  SensingMap (sent)
     {ns}/v2v/rx/{dst}/{src}         bridge -> vehicle  SensingMap (delivered)
+    {ns}/v2v/request/{dst}          vehicle -> bridge  LinkRequest (signed): the maps it wants
     {ns}/v2v/stats                  bridge -> all      LinkStats
     {ns}/world/tick                 world -> all       Tick
     {ns}/world/truth                world -> recorders GroundTruth
     {ns}/world/manifest             queryable (world)  RunManifest: asked with the asker's, answered with the run's
-    {ns}/alive/{service}/{vid}      liveliness tokens
+    {ns}/alive/{service}/{vid}/{proof}   liveliness tokens; proof: the owner's signature (cpod_common.liveliness)
 
 Every variable chunk (run id, vehicle id, service name) must be a valid id:
 1..64 characters of ``[A-Za-z0-9_.-]`` (the same rule as message ids, see
 :func:`cpod_common.messages.is_valid_id`), so no chunk can be empty or carry
-the Zenoh specials ``/ * $ # ?``.  Invalid input raises ``ValueError``
-naming the argument.
+the Zenoh specials ``/ * $ # ?``; a token's proof is 1..128 characters of
+``[A-Za-z0-9_-]`` (base64url).  Invalid input raises ``ValueError`` naming the
+argument.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from cpod_common.messages import ID_PATTERN, MAX_ID_LEN, is_valid_id
@@ -30,6 +33,7 @@ from cpod_common.messages import ID_PATTERN, MAX_ID_LEN, is_valid_id
 __all__ = ["ROOT", "Keys", "validate_id", "validate_run_id"]
 
 ROOT = "cpod"
+PROOF_RE = re.compile(r"[A-Za-z0-9_-]{1,128}")  # a token's proof chunk: base64url, no padding
 
 
 def validate_id(value: object, name: str = "id") -> str:
@@ -85,6 +89,12 @@ class Keys:
     def v2v_rx(self, dst: str, src: str) -> str:
         return f"{self.ns}/v2v/rx/{validate_id(dst, 'dst')}/{validate_id(src, 'src')}"
 
+    def v2v_request(self, dst: str) -> str:
+        return f"{self.ns}/v2v/request/{validate_id(dst, 'dst')}"
+
+    def v2v_request_all(self) -> str:
+        return f"{self.ns}/v2v/request/*"
+
     def v2v_stats(self) -> str:
         return f"{self.ns}/v2v/stats"
 
@@ -99,8 +109,15 @@ class Keys:
         return f"{self.ns}/world/manifest"
 
     # --- liveliness -----------------------------------------------------
-    def alive(self, service: str, vid: str) -> str:
-        return f"{self.ns}/alive/{validate_id(service, 'service')}/{validate_id(vid, 'vid')}"
+    def alive(self, service: str, vid: str, proof: str) -> str:
+        """The token of ``service``/``vid``, whose last chunk proves who declared it (cpod_common.liveliness)."""
+        if not isinstance(proof, str) or not PROOF_RE.fullmatch(proof):
+            raise ValueError(f"proof: invalid token proof {str(proof)[:40]!r}: 1..128 characters of [A-Za-z0-9_-]")
+        return f"{self.ns}/alive/{validate_id(service, 'service')}/{validate_id(vid, 'vid')}/{proof}"
+
+    def alive_of(self, service: str, vid: str) -> str:
+        """Every token under the name of ``service``/``vid`` (a liveliness query)."""
+        return f"{self.ns}/alive/{validate_id(service, 'service')}/{validate_id(vid, 'vid')}/*"
 
     def alive_all(self) -> str:
         return f"{self.ns}/alive/**"
@@ -117,10 +134,19 @@ class Keys:
         pattern = "/".join(w if w is not None else "<id>" for w in want)
         raise ValueError(f"key: {text[:200]!r} is not a {what} key (expected {pattern})")
 
-    def parse_alive(self, key: object) -> tuple[str, str]:
-        """``{ns}/alive/{service}/{vid}`` -> ``(service, vid)``."""
-        service, vid = self._parse(key, ("alive", None, None), "liveliness")
-        return service, vid
+    def parse_alive(self, key: object) -> tuple[str, str, str]:
+        """``{ns}/alive/{service}/{vid}/{proof}`` -> ``(service, vid, proof)``."""
+        text = str(key)
+        head, _, proof = text.rpartition("/")
+        service, vid = self._parse(head, ("alive", None, None), "liveliness")
+        if not PROOF_RE.fullmatch(proof):
+            raise ValueError(f"key: {text[:200]!r} is not a liveliness key (expected {self.ns}/alive/<id>/<id>/<proof>)")
+        return service, vid, proof
+
+    def parse_v2v_request(self, key: object) -> str:
+        """``{ns}/v2v/request/{dst}`` -> ``dst``."""
+        (dst,) = self._parse(key, ("v2v", "request", None), "V2V request")
+        return dst
 
     def parse_v2v_rx(self, key: object) -> tuple[str, str]:
         """``{ns}/v2v/rx/{dst}/{src}`` -> ``(dst, src)``."""

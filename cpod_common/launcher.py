@@ -1,12 +1,15 @@
 """``cpod run``'s machinery: every service as its own child process on loopback, and the run's ``results.json``.
 
-The local layout is Zenoh peer to peer with no router: each service listens on a free loopback TCP port and
-connects to the ports of the services started before it, so every pair has its own link (peers do not
-forward for each other). Multicast scouting is off. Children are started with ``subprocess`` (never a fork
-after a Zenoh session opens), each in its own process group; SIGINT or SIGTERM to the launcher sends SIGTERM
-to every child, then SIGKILL to any still there after a grace period, so no child outlives the run. A vehicle
-or the bridge killed by a signal mid-run does not stop the run: the world notices it through liveliness and
-decides (docs/faults.md); a child that exits with an error of its own does.
+The local layout is closed, as a deployment is: a Zenoh router of the run's own (``cpod_common.router``) on a
+free loopback port, with fresh per-run passwords and the access-control list of cpod_common.access_control
+for this run id only, and every service a client of it, logged in as its own user. A process without the
+run's credentials (in ``<out>/zenoh/``) cannot open a session there; one with them can do only what its
+user may. Children are started with ``subprocess`` (never a fork after a Zenoh session opens), each in its
+own process group; SIGINT or SIGTERM to the launcher sends SIGTERM to every child, then SIGKILL to any still
+there after a grace period, so no child outlives the run. A vehicle or the bridge killed by a signal mid-run
+does not stop the run: the world notices it through liveliness and decides (docs/faults.md); the launcher
+also tells the world (a line on its stdin, ``--supervised``), so a child killed before tick 0, even before
+its token was up, fails the start at once. A child that exits with an error of its own stops the run.
 
 :class:`RunLog` builds ``results.json`` the same way for the world service and the in-process engine, so
 the two can be compared field by field.
@@ -29,14 +32,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .messages import Control, Decision
+from .transport import EXIT_STARTUP  # the world's exit code when the run could not start
 
 GRACE_S = 5.0  # after SIGTERM, how long a child may take before SIGKILL [s]
 AFTER_WORLD_S = 10.0  # after the world exits, how long the others may take to notice the end [s]
-LOCAL_ZENOH_CONFIG = {  # written to the run folder and given to every local service with --config
-    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-    # a service may start before the one it connects to: retry fast
-    "connect": {"timeout_ms": -1, "retry": {"period_init_ms": 20, "period_max_ms": 200, "period_increase_factor": 2}},
-}
+ROUTER_READY_S = 15.0  # how long the run's router may take to listen before the run fails [s]
 
 
 # ------------------------------------------------------------------------------------------ results.json
@@ -114,55 +114,76 @@ def free_ports(n: int) -> list[int]:
 
 @dataclass
 class ServiceSpec:
-    name: str  # world, v2v_bridge, ego, iov-<vid>
+    name: str  # router, world, v2v_bridge, ego, iov-<vid>
     argv: list[str]
     inherit_stdout: bool = False  # the world's line per simulated second goes to the user
+    ready_port: int | None = None  # the router: the others start once it listens there
+    notices: bool = False  # the world: the launcher's notices on its stdin
+
+
+def closed_network(scenario, run_id: str, out: Path, latency_probe: bool = False) -> tuple[Path, int, Path]:
+    """The run's own router config and credentials in ``<out>/zenoh/``: a fresh password per user (0600), the
+    dictionary, and ``router.json5`` with the access-control list of this run id on a free loopback port.
+    Returns (the credentials folder, the router's port, the config)."""
+    from . import access_control
+
+    folder = out / "zenoh"
+    access_control.write_credentials(folder, {u: access_control.new_password()
+                                              for u in access_control.users(scenario)})
+    (port,) = free_ports(1)
+    conf = access_control.router_config(scenario, [f"tcp/127.0.0.1:{port}"], str((folder / "credentials.txt").resolve()),
+                                        ns=f"cpod/{run_id}", latency_probe=latency_probe)
+    config = folder / "router.json5"
+    config.write_text(json.dumps(conf, indent=2) + "\n")
+    return folder, port, config
 
 
 def local_services(scenario, *, scenario_arg: str, run_id: str, seed: int, mode: str, clock: str, out: Path,
                    tick_timeout_s: float, python: str = sys.executable, extra: dict[str, list[str]] | None = None,
                    record: bool = False, rerun_connect: str | None = None,
-                   key_dir: Path | None = None) -> list[ServiceSpec]:
-    """The command lines of every service of one local run, peer to peer on loopback.
+                   key_dir: Path | None = None, latency_probe: bool = False) -> list[ServiceSpec]:
+    """The command lines of the run's router and of every service of one local run, its clients on loopback.
 
     ``record``: the world, the bridge and the ego each save ``<out>/<service>.rrd`` (see
     :func:`merge_recording`); ``rerun_connect``: they also stream to the viewer at that URL. ``key_dir``: the
-    V2V map keys (docs/security.md); without it (nor ``CPOD_KEY_DIR``), fresh ones are made in ``<out>/keys``.
-    ``<out>/endpoints.json`` names the run id and each service's endpoint (``python -m cpod_common.hostile
-    --attach <out>`` reads it)."""
+    run's keys (docs/security.md); without it (nor ``CPOD_KEY_DIR``), fresh ones are made in ``<out>/keys``.
+    ``latency_probe``: the access control also lets the vehicles' latency probe through (benchmarks).
+    ``<out>/endpoints.json`` names the run id, the router's endpoint and the credentials folder (``python -m
+    cpod_common.hostile --attach <out>`` reads it: whoever reads that folder is an insider of the run)."""
+    from .access_control import password_file
+    from .roster import members
+
     out.mkdir(parents=True, exist_ok=True)
     key_dir = key_dir or (Path(os.environ["CPOD_KEY_DIR"]) if os.environ.get("CPOD_KEY_DIR") else None)
     if key_dir is None:
         from .signing import generate
 
         key_dir = out / "keys"
-        generate([v.id for v in scenario.vehicles if v.connected], key_dir, force=True)
-    config = out / "zenoh-local.json5"
-    config.write_text(json.dumps(LOCAL_ZENOH_CONFIG, indent=2) + "\n")
-    obstacles = [v.id for v in scenario.vehicles if v.id != scenario.ego.id]
-    names = ["world", "v2v_bridge", "ego"] + [f"iov-{vid}" for vid in obstacles]
-    ports = free_ports(len(names))
-    common = ["--run-id", run_id, "--scenario", scenario_arg, "--seed", str(seed), "--clock", clock,
-              "--tick-timeout-s", repr(tick_timeout_s), "--mode", "peer", "--config", str(config)]
-    rec = (["--record"] if record else []) + (["--rerun-connect", rerun_connect] if rerun_connect else [])
+        generate([m.id for m in members(scenario)], key_dir, force=True)
+    credentials, port, config = closed_network(scenario, run_id, out, latency_probe)
+    router = f"tcp/127.0.0.1:{port}"
     (out / "endpoints.json").write_text(json.dumps(
-        {"run_id": run_id, "scenario": scenario_arg, "seed": seed,
-         "endpoints": {n: f"tcp/127.0.0.1:{p}" for n, p in zip(names, ports)}}, indent=2) + "\n")
-    keys = ["--key-dir", str(key_dir), "--after-world-s", "0"]  # the launcher waits for every child anyway
-    specs = []
-    for i, name in enumerate(names):
-        net = ["--listen", f"tcp/127.0.0.1:{ports[i]}"]
-        if i:
-            net += ["--connect", *(f"tcp/127.0.0.1:{p}" for p in ports[:i])]
-        if name == "world":
-            argv = [python, "-m", "services.world", "--out", str(out), *rec]
-        elif name == "v2v_bridge":
-            argv = [python, "-m", "services.v2v_bridge", "--out", str(out), *keys, *rec]
-        elif name == "ego":
-            argv = [python, "-m", "services.ego", "--ego-mode", mode, "--out", str(out), *keys, *rec]
+        {"run_id": run_id, "scenario": scenario_arg, "seed": seed, "router": router,
+         "credentials": str(credentials)}, indent=2) + "\n")
+    common = ["--run-id", run_id, "--scenario", scenario_arg, "--seed", str(seed), "--clock", clock,
+              "--tick-timeout-s", repr(tick_timeout_s), "--mode", "client", "--connect", router,
+              "--key-dir", str(key_dir)]
+    rec = (["--record"] if record else []) + (["--rerun-connect", rerun_connect] if rerun_connect else [])
+    after = ["--after-world-s", "0"]  # the launcher waits for every child anyway
+    specs = [ServiceSpec("router", [python, "-m", "cpod_common.router", "--config", str(config)], ready_port=port)]
+    for m in members(scenario):
+        name = f"iov-{m.id}" if m.service == "iov" else m.service
+        if m.service == "world":
+            argv = [python, "-m", "services.world", "--out", str(out), "--supervised", *rec]
+        elif m.service == "v2v_bridge":
+            argv = [python, "-m", "services.v2v_bridge", "--out", str(out), *after, *rec]
+        elif m.service == "ego":
+            argv = [python, "-m", "services.ego", "--ego-mode", mode, "--out", str(out), *after, *rec]
         else:
-            argv = [python, "-m", "services.iov", "--vehicle", name[4:], "--out", str(out), *keys]
-        specs.append(ServiceSpec(name, argv + common + net + list((extra or {}).get(name, [])), name == "world"))
+            argv = [python, "-m", "services.iov", "--vehicle", m.id, "--out", str(out), *after]
+        login = ["--user", m.id, "--password-file", str(password_file(credentials, m.id))]
+        specs.append(ServiceSpec(name, argv + common + login + list((extra or {}).get(name, [])),
+                                 inherit_stdout=name == "world", notices=name == "world"))
     return specs
 
 
@@ -210,7 +231,7 @@ def recording_outcome(out: Path) -> tuple[bool, str]:
 
 
 class Launcher:
-    """Start services, wait for the world to finish, stop everything on a signal or a failure."""
+    """Start services (the router first), wait for the world to finish, stop everything on a signal or a failure."""
 
     def __init__(self, specs: list[ServiceSpec], log_dir: Path, env: dict | None = None):
         self.specs, self.log_dir = specs, log_dir
@@ -218,7 +239,8 @@ class Launcher:
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs = []
         self.signalled: int | None = None
-        self.died: dict[str, int] = {}  # children killed by a signal while the world ran (a fault it handles)
+        self.died: dict[str, int] = {}  # children killed by a signal (a fault the world handles)
+        self.failed: str | None = None  # why the start failed before every child was started
 
     def _on_signal(self, sig, _frm):
         self.signalled = sig
@@ -227,13 +249,39 @@ class Launcher:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         root = str(Path(__file__).resolve().parent.parent)
         self.env["PYTHONPATH"] = root + os.pathsep + self.env.get("PYTHONPATH", "")
-        for spec in self.specs:
-            err = open(self.log_dir / f"{spec.name}.log", "wb")
-            self._logs.append(err)
-            self.procs[spec.name] = subprocess.Popen(
-                spec.argv, stdout=None if spec.inherit_stdout else err, stderr=err, stdin=subprocess.DEVNULL,
-                env=self.env, start_new_session=True)
-        (self.log_dir / "pids.txt").write_text("".join(f"{n} {p.pid}\n" for n, p in self.procs.items()))
+        try:
+            for spec in self.specs:
+                err = open(self.log_dir / f"{spec.name}.log", "wb")
+                self._logs.append(err)
+                self.procs[spec.name] = subprocess.Popen(
+                    spec.argv, stdout=None if spec.inherit_stdout else err, stderr=err,
+                    stdin=subprocess.PIPE if spec.notices else subprocess.DEVNULL, env=self.env, start_new_session=True)
+                if spec.ready_port is not None and not self._listening(spec, time.monotonic() + ROUTER_READY_S):
+                    self.failed = (f"{spec.name} did not listen on 127.0.0.1:{spec.ready_port} within "
+                                   f"{ROUTER_READY_S:g} s: {self.log_tail(spec.name)}")
+                    break
+        finally:
+            (self.log_dir / "pids.txt").write_text("".join(f"{n} {p.pid}\n" for n, p in self.procs.items()))
+
+    def _listening(self, spec: ServiceSpec, deadline: float) -> bool:
+        proc = self.procs[spec.name]
+        while time.monotonic() < deadline and proc.poll() is None and self.signalled is None:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", spec.ready_port)) == 0:
+                    return True
+            time.sleep(0.02)
+        return False
+
+    def notify_world(self, line: str) -> None:
+        """A notice on the world's stdin (``--supervised``); a world already gone does not need it."""
+        world = self.procs.get("world")
+        if world is None or world.stdin is None or world.poll() is not None:
+            return
+        try:
+            world.stdin.write((line + "\n").encode())
+            world.stdin.flush()
+        except (BrokenPipeError, OSError):
+            pass
 
     def log_tail(self, name: str, lines: int = 5) -> str:
         try:
@@ -248,6 +296,9 @@ class Launcher:
         Returns (exit code of the run, the reason when it is not 0)."""
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
+            if self.failed is not None:
+                self.stop()
+                return 1, self.failed
             deadline = None if timeout_s is None else time.monotonic() + timeout_s
             world = self.procs["world"]
             while True:
@@ -256,8 +307,10 @@ class Launcher:
                     return 128 + self.signalled, f"stopped by signal {signal.Signals(self.signalled).name}"
                 code = world.poll()
                 if code is not None:
-                    others_deadline = time.monotonic() + AFTER_WORLD_S
-                    while any(p.poll() is None for p in self.procs.values()) and time.monotonic() < others_deadline:
+                    # a run that could not start has nothing for the others to finish: they go at once
+                    others_deadline = time.monotonic() + (0.0 if code == EXIT_STARTUP else AFTER_WORLD_S)
+                    while (any(p.poll() is None for n, p in self.procs.items() if n != "router")
+                           and time.monotonic() < others_deadline):
                         if self.signalled is not None:
                             break
                         time.sleep(0.02)
@@ -273,12 +326,14 @@ class Launcher:
                 for name, p in self.procs.items():
                     if name == "world" or name in self.died or p.poll() is None or p.returncode == 0:
                         continue
-                    if p.returncode < 0:  # killed (a fault, docs/faults.md): the world notices and decides
+                    if p.returncode < 0 and name != "router":  # killed (a fault, docs/faults.md): the world decides
                         self.died[name] = p.returncode
-                        print(f"cpod run: {name} was killed by {signal.Signals(-p.returncode).name}; "
-                              f"the world carries on without it", file=sys.stderr, flush=True)
+                        how = f"killed by {signal.Signals(-p.returncode).name}"
+                        self.notify_world(f"gone {name} was {how}")
+                        print(f"cpod run: {name} was {how}; told the world (before tick 0 the start fails, later the "
+                              f"run carries on without it)", file=sys.stderr, flush=True)
                         continue
-                    self.stop()  # it failed on its own (a bad flag, a crash): the run cannot go on
+                    self.stop()  # it failed on its own (a bad flag, a crash), or the router is gone: no run
                     return 1, f"{name} exited with {p.returncode}: {self.log_tail(name)}"
                 if deadline is not None and time.monotonic() > deadline:
                     self.stop()
@@ -292,11 +347,20 @@ class Launcher:
         """SIGTERM every child still running, then SIGKILL after the grace period; reap them all.
 
         The world goes first and alone (up to the grace period): it writes the partial results while the others
-        are still there, so it does not take their going for faults."""
-        world = self.procs.get("world")
+        are still there, so it does not take their going for faults. The router goes last: the others close
+        their sessions through it."""
+        world, router = self.procs.get("world"), self.procs.get("router")
         if world is not None:
             self._terminate([world], time.monotonic() + GRACE_S)
-        self._terminate([p for p in self.procs.values() if p is not world], time.monotonic() + GRACE_S)
+        self._terminate([p for p in self.procs.values() if p not in (world, router)], time.monotonic() + GRACE_S)
+        if router is not None:
+            self._terminate([router], time.monotonic() + GRACE_S)
+        for p in self.procs.values():
+            if p.stdin is not None:
+                try:
+                    p.stdin.close()
+                except OSError:
+                    pass
         for f in self._logs:
             f.close()
         self._logs.clear()

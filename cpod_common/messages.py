@@ -68,7 +68,7 @@ __all__ = [
     "ID_PATTERN", "ACC_ACTIONS", "CPOD_ACTIONS", "INTENTIONS", "TRUTH_INTENTIONS",
     "MessageError", "is_valid_id",
     "ObjectState", "SensorSpec", "SensingMap", "OwnState", "SensorFrame",
-    "Control", "Tick", "PlannerStats", "Decision", "LinkStats",
+    "Control", "Tick", "PlannerStats", "Decision", "LinkStats", "LinkRequest",
     "VehicleTruth", "GroundTruth", "RunManifest", "Message", "MESSAGE_TYPES",
     "encode", "decode", "decode_as", "validate",
 ]
@@ -653,6 +653,25 @@ class LinkStats:
     dropped: Count
 
 
+def _check_request(r: "LinkRequest") -> None:
+    if r.sender in r.sources:
+        raise _Bad(f"{r.sender!r} asks for its own map", ".sources")
+    if len(set(r.sources)) != len(r.sources):
+        raise _Bad("duplicate source", ".sources")
+
+
+@_message(check=_check_request)
+@dataclass(frozen=True, slots=True)
+class LinkRequest:
+    """A vehicle asks the bridge for the maps of ``sources`` from settle tick ``tick`` on (none: no link at
+    all); sent signed (cpod_common.signing) whenever the vehicle's V2V sources change."""
+    sender: Id                      # the receiving vehicle
+    seq: Count                      # per-sender request number: each is newer than the one before
+    t: Seconds                      # s, sim time at which it was made
+    tick: TickNo                    # the first tick the links are (not) wanted for
+    sources: tuple[Id, ...]         # the vehicles whose maps it wants, none but connected ones
+
+
 @_message()
 @dataclass(frozen=True, slots=True)
 class VehicleTruth:
@@ -695,7 +714,7 @@ class RunManifest:
 
 
 Message = Union[ObjectState, SensorSpec, SensingMap, OwnState, SensorFrame, Control, Tick,
-                PlannerStats, Decision, LinkStats, VehicleTruth, GroundTruth, RunManifest]
+                PlannerStats, Decision, LinkStats, LinkRequest, VehicleTruth, GroundTruth, RunManifest]
 MESSAGE_TYPES: tuple[type, ...] = tuple(_STRUCTS)
 
 M = TypeVar("M")

@@ -6,7 +6,8 @@ counted, so a flood of hostile traffic cannot flood the log. ``as_dict()`` goes 
 from there into ``results.json`` under ``rejected`` (docs/security.md lists the kinds).
 
 Key kinds are the parts of the key a message came on: ``sensors``, ``control``, ``decision``, ``tx``, ``rx``,
-``stats``, ``tick``, ``truth``, ``alive``, ``raw``. Reasons:
+``request``, ``stats``, ``tick``, ``truth``, ``alive``, ``raw``, and ``subscription`` (a subscriber the bridge
+refuses to serve). Reasons:
 
 - from the decoder (:func:`reason_of`): ``malformed`` (not msgpack, truncated, not a map), ``too_large``
   (over :data:`~cpod_common.messages.MAX_PAYLOAD`), ``schema`` (an unknown schema version), ``wrong_kind``
@@ -16,8 +17,13 @@ Key kinds are the parts of the key a message came on: ``sensors``, ``control``, 
   the tick expected now), ``late`` (for a tick already closed: an old replay and a genuinely late message
   look the same), ``replay`` (a sequence number or tick not newer than one already taken), ``unsubscribed``
   (a map on an rx key the vehicle does not follow now);
-- signed maps (:mod:`cpod_common.signing`): ``unknown_key`` (no public key for the sender), ``bad_signature``,
-  ``stale`` (older than ``[v2v] max_map_age_s`` when it is due to be used).
+- signed maps and link requests (:mod:`cpod_common.signing`): ``unknown_key`` (no public key for the
+  sender), ``bad_signature``, ``stale`` (older than ``[v2v] max_map_age_s`` when it is due to be used);
+- ``forged``: a liveliness token that is no service of the run with a valid proof (cpod_common.liveliness);
+- ``unrequested``: a subscriber on an rx key whose vehicle has not asked for that link (a signed request).
+
+:func:`attacks_seen` sorts the rejections that only an attacker causes into ``results.json``'s
+``attacks_seen`` (:data:`ATTACKS`).
 """
 
 from __future__ import annotations
@@ -27,7 +33,15 @@ from collections import Counter
 from .messages import MessageError
 
 REASONS = ("malformed", "too_large", "schema", "wrong_kind", "invalid", "wrong_sender", "wrong_tick", "late",
-           "replay", "unsubscribed", "unknown_key", "bad_signature", "stale")
+           "replay", "unsubscribed", "unknown_key", "bad_signature", "stale", "forged", "unrequested")
+# results.json's attacks_seen: per kind of attack, the "<key>/<reason>" rejections that show it. A late or
+# replayed message can be an honest one gone astray; these cannot.
+ATTACKS = {
+    "forged_token": ("alive/forged",),
+    "unauthorised_subscription": ("subscription/unrequested",),
+    "forged_link_request": ("request/bad_signature", "request/unknown_key"),
+    "forged_map": ("tx/bad_signature", "tx/unknown_key", "rx/bad_signature", "rx/unknown_key"),
+}
 
 
 def reason_of(e: MessageError) -> str:
@@ -79,3 +93,10 @@ def summary(per_service: dict[str, dict[str, int] | None]) -> dict:
     out: dict = {name: (dict(d) if d is not None else None) for name, d in sorted(per_service.items())}
     out["total"] = sum(sum(d.values()) for d in per_service.values() if d)
     return out
+
+
+def attacks_seen(rejected: dict) -> dict[str, int]:
+    """``results.json``'s ``attacks_seen``: per kind of :data:`ATTACKS`, how many rejections every service
+    reported (``rejected`` as :func:`summary` makes it; a service with no report counts nothing)."""
+    per = [d for name, d in rejected.items() if name != "total" and d]
+    return {kind: sum(d.get(k, 0) for d in per for k in keys) for kind, keys in ATTACKS.items()}

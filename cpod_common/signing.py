@@ -1,4 +1,4 @@
-"""Signed sensing maps: Ed25519 (the ``cryptography`` package) over the encoded map, its sender, seq and time.
+"""Signed messages: Ed25519 (the ``cryptography`` package) over an encoded body, its sender, seq and time.
 
 Envelope
 --------
@@ -14,14 +14,20 @@ must equal the body's own fields. The bridge forwards the envelope unchanged on 
 the receiver checks the source's own signature; both meter the envelope's bytes (what goes on the air), and
 the in-process Simulation meters :func:`signed_size`, the same number without signing.
 
+A vehicle's :class:`~cpod_common.messages.LinkRequest` on ``v2v/request/<id>`` travels in the same envelope
+with ``kind`` ``SignedLinkRequest`` (and its own domain, so that no signature of one kind verifies as the
+other): the bridge opens a link only on such a request (docs/security.md).
+
 Keys
 ----
-A key directory holds ``<vehicle>.pub`` (a PEM SubjectPublicKeyInfo) for every connected vehicle and, for the
-vehicles that run on this machine, ``<vehicle>.key`` (a PEM PKCS#8 private key, mode 0600). ``cpod keygen
---scenario NAME --out DIR`` makes one pair per connected vehicle (:func:`generate`). Services find it through
-``--key-dir DIR`` or ``CPOD_KEY_DIR``; ``cpod run`` makes fresh keys in ``<out>/keys/`` when neither is set.
-Without any, a service falls back to keys derived from the run id (:func:`insecure_keys`) and says so in
-its log: anyone who knows the run id can forge those, they only keep a bare service runnable.
+Every identity of a run (cpod_common.roster: the world, the bridge and every vehicle) has a key pair: it
+signs its maps and link requests with it, and the proof in its liveliness token (cpod_common.liveliness). A
+key directory holds ``<id>.pub`` (a PEM SubjectPublicKeyInfo) of every identity and, for the identities that
+run on this machine, ``<id>.key`` (a PEM PKCS#8 private key, mode 0600). ``cpod keygen --scenario NAME --out
+DIR`` makes one pair per identity (:func:`generate`). Services find it through ``--key-dir DIR`` or
+``CPOD_KEY_DIR``; ``cpod run`` makes fresh keys in ``<out>/keys/`` when neither is set. Without any, a service
+falls back to keys derived from the run id (:func:`insecure_keys`) and says so in its log: anyone who knows
+the run id can forge those, they only keep a bare service runnable.
 """
 
 from __future__ import annotations
@@ -36,11 +42,16 @@ from pathlib import Path
 
 import msgpack
 
-from .messages import MAX_PAYLOAD, MessageError, SensingMap, decode_as, encode, is_valid_id
+from .messages import MAX_PAYLOAD, LinkRequest, MessageError, SensingMap, decode_as, encode, is_valid_id
+from . import roster
 
 ENVELOPE_VERSION = 1
 KIND = "SignedMap"
+REQUEST_KIND = "SignedLinkRequest"
 DOMAIN = b"cpod/SignedMap/v1\x00"
+# per envelope kind: the message it carries and the prefix of what is signed
+ENVELOPES = {KIND: (SensingMap, DOMAIN), REQUEST_KIND: (LinkRequest, b"cpod/SignedLinkRequest/v1\x00")}
+KIND_OF = {body: kind for kind, (body, _) in ENVELOPES.items()}
 SIG_LEN = 64
 _KEYS = frozenset(("v", "kind", "sender", "seq", "t", "body", "sig"))
 INT63_MAX = 2**63 - 1
@@ -58,12 +69,12 @@ class Envelope:
     sig: bytes
 
 
-def _signed_part(run_id: str, sender: str, seq: int, t: float, body: bytes) -> bytes:
-    return DOMAIN + msgpack.packb([run_id, sender, seq, float(t), body], use_bin_type=True)
+def _signed_part(run_id: str, sender: str, seq: int, t: float, body: bytes, kind: str = KIND) -> bytes:
+    return ENVELOPES[kind][1] + msgpack.packb([run_id, sender, seq, float(t), body], use_bin_type=True)
 
 
-def _pack(sender: str, seq: int, t: float, body: bytes, sig: bytes) -> bytes:
-    return msgpack.packb({"v": ENVELOPE_VERSION, "kind": KIND, "sender": sender, "seq": seq, "t": float(t),
+def _pack(sender: str, seq: int, t: float, body: bytes, sig: bytes, kind: str = KIND) -> bytes:
+    return msgpack.packb({"v": ENVELOPE_VERSION, "kind": kind, "sender": sender, "seq": seq, "t": float(t),
                           "body": body, "sig": sig}, use_bin_type=True)
 
 
@@ -72,9 +83,9 @@ def signed_size(body_len: int, sender: str, seq: int, t: float) -> int:
     return len(_pack(sender, seq, t, bytes(body_len), bytes(SIG_LEN)))
 
 
-def open_envelope(data) -> Envelope:
-    """Strictly decode an envelope (no signature check); any bad input raises MessageError, whose text starts
-    as :func:`cpod_common.messages.decode`'s does (``message:``, ``message.v:``, ``message.kind:``, ...)."""
+def open_envelope(data, kind: str = KIND) -> Envelope:
+    """Strictly decode an envelope of ``kind`` (no signature check); any bad input raises MessageError, whose
+    text starts as :func:`cpod_common.messages.decode`'s does (``message:``, ``message.v:``, ``message.kind:``)."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise MessageError(f"message: expected bytes, got {type(data).__name__}")
     size = data.nbytes if isinstance(data, memoryview) else len(data)
@@ -91,24 +102,24 @@ def open_envelope(data) -> Envelope:
     v = obj.get("v")
     if type(v) is not int or v != ENVELOPE_VERSION:
         raise MessageError(f"message.v: unsupported schema version {v!r:.40} (expected {ENVELOPE_VERSION})")
-    if obj.get("kind") != KIND:
-        raise MessageError(f"message.kind: expected {KIND!r}, got {obj.get('kind')!r:.40}")
+    if obj.get("kind") != kind:
+        raise MessageError(f"message.kind: expected {kind!r}, got {obj.get('kind')!r:.40}")
     if obj.keys() != _KEYS:
         missing = sorted(_KEYS - obj.keys())
-        raise MessageError(f"{KIND}: {'missing ' + ', '.join(missing) if missing else 'unknown keys'}")
+        raise MessageError(f"{kind}: {'missing ' + ', '.join(missing) if missing else 'unknown keys'}")
     sender, seq, t, body, sig = obj["sender"], obj["seq"], obj["t"], obj["body"], obj["sig"]
     if not is_valid_id(sender):
-        raise MessageError(f"{KIND}.sender: invalid id {sender!r:.40}")
+        raise MessageError(f"{kind}.sender: invalid id {sender!r:.40}")
     if type(seq) is not int or not 0 <= seq <= INT63_MAX:
-        raise MessageError(f"{KIND}.seq: expected an int in [0, 2^63), got {seq!r:.40}")
+        raise MessageError(f"{kind}.seq: expected an int in [0, 2^63), got {seq!r:.40}")
     if type(t) is int:
         t = float(t)
     if type(t) is not float or not (math.isfinite(t) and 0.0 <= t <= TIME_MAX):
-        raise MessageError(f"{KIND}.t: expected a finite float in [0, {TIME_MAX:g}], got {t!r:.40}")
+        raise MessageError(f"{kind}.t: expected a finite float in [0, {TIME_MAX:g}], got {t!r:.40}")
     if type(body) is not bytes:
-        raise MessageError(f"{KIND}.body: expected bin, got {type(body).__name__}")
+        raise MessageError(f"{kind}.body: expected bin, got {type(body).__name__}")
     if type(sig) is not bytes or len(sig) != SIG_LEN:
-        raise MessageError(f"{KIND}.sig: expected {SIG_LEN} bytes of bin")
+        raise MessageError(f"{kind}.sig: expected {SIG_LEN} bytes of bin")
     return Envelope(sender, seq, t, body, sig)
 
 
@@ -180,17 +191,17 @@ def generate(vehicles, out: Path, force: bool = False) -> list[Path]:
 
 
 class KeyRing:
-    """The public keys of the connected vehicles, and the private key of this vehicle when it signs."""
+    """The public keys of every identity of the run, and the private key of this one (``me``)."""
 
     def __init__(self, public: dict, private=None, insecure: bool = False, where: str = ""):
         self.public, self.private, self.insecure, self.where = dict(public), private, insecure, where
 
     @classmethod
-    def from_dir(cls, key_dir: Path, connected, me: str | None = None) -> "KeyRing":
+    def from_dir(cls, key_dir: Path, owners, me: str | None = None) -> "KeyRing":
         key_dir = Path(key_dir)
         if not key_dir.is_dir():
             raise KeyDirError(f"{key_dir}: no such key directory")
-        public = {vid: _load(key_dir / f"{vid}.pub", private=False) for vid in sorted(connected)}
+        public = {vid: _load(key_dir / f"{vid}.pub", private=False) for vid in sorted(owners)}
         private = _load(key_dir / f"{me}.key", private=True) if me is not None else None
         if private is not None and public_pem(private) != public[me].public_bytes(
                 *_pub_format()):
@@ -198,9 +209,9 @@ class KeyRing:
         return cls(public, private, where=str(key_dir))
 
     @classmethod
-    def insecure_keys(cls, run_id: str, connected, me: str | None = None) -> "KeyRing":
+    def insecure_keys(cls, run_id: str, owners, me: str | None = None) -> "KeyRing":
         """INSECURE: keys derived from the run id (anyone who knows it can sign); for bare services only."""
-        privs = {vid: insecure_private_key(run_id, vid) for vid in sorted(connected)}
+        privs = {vid: insecure_private_key(run_id, vid) for vid in sorted(owners)}
         return cls({vid: k.public_key() for vid, k in privs.items()}, privs.get(me) if me else None,
                    insecure=True, where="derived from the run id (INSECURE)")
 
@@ -225,89 +236,106 @@ def key_dir_of(args) -> Path | None:
     return Path(e) if e else None
 
 
-def keyring_for(args, scenario, me: str | None) -> KeyRing:
-    """The service's keys: from ``--key-dir``/``CPOD_KEY_DIR``, else the INSECURE derived ones.
-    ``me``: the vehicle that signs (a connected vehicle), or None (the bridge). Raises KeyDirError."""
-    connected = [v.id for v in scenario.vehicles if v.connected]
-    signer = me if me in connected else None
+def keyring_for(args, scenario, me: str) -> KeyRing:
+    """The service's keys: from ``--key-dir``/``CPOD_KEY_DIR``, else the INSECURE derived ones. ``me``: the
+    identity of the service (cpod_common.roster), whose private key it loads. Raises KeyDirError, or
+    roster.RosterError for a scenario whose vehicles cannot all have a key."""
+    owners = roster.ids(scenario)
     d = key_dir_of(args)
     if d is None:
-        return KeyRing.insecure_keys(args.run_id, connected, signer)
-    return KeyRing.from_dir(d, connected, signer)
+        return KeyRing.insecure_keys(args.run_id, owners, me)
+    return KeyRing.from_dir(d, owners, me)
 
 
-def add_key_dir_arg(parser, signs: bool) -> None:
-    """``--key-dir`` for a service; ``signs``: it is a vehicle, so its own private key is in there too."""
-    mine = ", <me>.key" if signs else ""
+def add_key_dir_arg(parser) -> None:
+    """``--key-dir`` for a service: the public key of every identity, and the service's own private key."""
     parser.add_argument("--key-dir", type=Path, default=None,
-                        help=f"the map keys: <vehicle>.pub of every connected vehicle{mine} [{KEY_DIR_ENV}; without "
-                             "either, INSECURE keys derived from the run id] (docs/security.md)")
+                        help=f"the run's keys: <id>.pub of the world, the bridge and every vehicle, and this "
+                             f"service's <id>.key [{KEY_DIR_ENV}; without either, INSECURE keys derived from the "
+                             "run id] (docs/security.md)")
 
 
-def service_keyring(prog: str, args, scenario, me: str | None) -> KeyRing:
+def service_keyring(prog: str, args, scenario, me: str) -> KeyRing:
     """A service's keys (:func:`keyring_for`), or exit 2 with one line naming the flag and the file at fault;
     the INSECURE fallback is said in the service's log."""
     from .transport import log
 
     try:
         ring = keyring_for(args, scenario, me)
+    except roster.RosterError as e:
+        print(f"{prog}: error: --scenario: {e}", file=sys.stderr)
+        sys.exit(2)
     except KeyDirError as e:
         where = "--key-dir" if getattr(args, "key_dir", None) else KEY_DIR_ENV
         print(f"{prog}: error: {where}: {e} (make the keys with `cpod keygen --scenario {scenario.name} --out DIR`; "
               f"in compose: `docker compose run --rm keygen`)", file=sys.stderr)
         sys.exit(2)
     if ring.insecure:
-        log(prog, f"{me + ': ' if me else ''}INSECURE: no --key-dir or {KEY_DIR_ENV}: V2V map keys derived from "
+        log(prog, f"{me}: INSECURE: no --key-dir or {KEY_DIR_ENV}: V2V map keys derived from "
                   f"the run id (anyone who knows it can forge maps); see docs/security.md")
     return ring
 
 
 # ------------------------------------------------------------------------------------------ sign, verify
-class MapSigner:
+class Signer:
+    """Seals this identity's maps and link requests (each in the envelope of its kind)."""
+
     def __init__(self, private_key, run_id: str, sender: str):
         self.key, self.run_id, self.sender = private_key, run_id, sender
 
-    def seal(self, smap: SensingMap) -> bytes:
-        """The envelope of ``smap`` (which must be this vehicle's), signed."""
-        if smap.sender != self.sender:
-            raise ValueError(f"a map of {smap.sender!r} cannot be signed by {self.sender!r}")
-        body = encode(smap)
-        sig = self.key.sign(_signed_part(self.run_id, smap.sender, smap.seq, smap.t, body))
-        return _pack(smap.sender, smap.seq, smap.t, body, sig)
+    def seal(self, msg: SensingMap | LinkRequest) -> bytes:
+        """The envelope of ``msg`` (which must be this identity's), signed."""
+        if msg.sender != self.sender:
+            raise ValueError(f"a message of {msg.sender!r} cannot be signed by {self.sender!r}")
+        kind = KIND_OF[type(msg)]
+        body = encode(msg)
+        sig = self.key.sign(_signed_part(self.run_id, msg.sender, msg.seq, msg.t, body, kind))
+        return _pack(msg.sender, msg.seq, msg.t, body, sig, kind)
 
 
-class MapGate:
-    """The checks of a signed map that need no receiver state: envelope, sender, key, signature, body.
+class EnvelopeGate:
+    """The checks of a signed message that need no receiver state: envelope, sender, key, signature, body.
 
-    ``check(src, data)`` -> ``(SensingMap, None, "")`` or ``(None, reason, detail)``; seq, tick and age are the
-    receiver's to check (it knows what it took before and which tick is in hand)."""
+    ``check(src, data)`` -> ``(message, None, "")`` or ``(None, reason, detail)``; seq, tick and age are the
+    receiver's to check (it knows what it took before and which tick is in hand). ``senders``: the only
+    identities whose messages of this kind it takes (for maps: the connected vehicles)."""
 
-    def __init__(self, keyring: KeyRing, run_id: str):
-        self.keyring, self.run_id = keyring, run_id
+    def __init__(self, keyring: KeyRing, run_id: str, kind: str = KIND, senders=None):
+        self.keyring, self.run_id, self.kind = keyring, run_id, kind
+        self.body_type = ENVELOPES[kind][0]
+        self.senders = None if senders is None else frozenset(senders)
+        self.what = "map" if kind == KIND else "link request"
 
-    def check(self, src: str, data) -> tuple[SensingMap | None, str | None, str]:
+    def check(self, src: str, data):
         from .rejections import reason_of
 
         try:
-            env = open_envelope(data)
+            env = open_envelope(data, self.kind)
         except MessageError as e:
             return None, reason_of(e), str(e)
         if env.sender != src:
-            return None, "wrong_sender", f"a map of {env.sender!r} on the key of {src!r}"
-        pub = self.keyring.public.get(src)
+            return None, "wrong_sender", f"a {self.what} of {env.sender!r} on the key of {src!r}"
+        pub = self.keyring.public.get(src) if self.senders is None or src in self.senders else None
         if pub is None:
-            return None, "unknown_key", f"no public key for {src!r}"
+            return None, "unknown_key", f"no public key for a {self.what} of {src!r}"
         try:
-            pub.verify(env.sig, _signed_part(self.run_id, env.sender, env.seq, env.t, env.body))
+            pub.verify(env.sig, _signed_part(self.run_id, env.sender, env.seq, env.t, env.body, self.kind))
         except Exception:  # cryptography.exceptions.InvalidSignature
-            return None, "bad_signature", f"the signature of {src!r}'s map seq {env.seq} does not verify"
+            return None, "bad_signature", f"the signature of {src!r}'s {self.what} seq {env.seq} does not verify"
         try:
-            smap = decode_as(env.body, SensingMap)
+            msg = decode_as(env.body, self.body_type)
         except MessageError as e:
             return None, reason_of(e), f"signed body: {e}"
-        if (smap.sender, smap.seq, smap.t) != (env.sender, env.seq, env.t):
+        if (msg.sender, msg.seq, msg.t) != (env.sender, env.seq, env.t):
             return None, "invalid", "the signed body's sender, seq or t differ from the envelope's"
-        return smap, None, ""
+        return msg, None, ""
+
+
+class MapGate(EnvelopeGate):
+    """:class:`EnvelopeGate` for the signed maps of ``senders`` (the connected vehicles)."""
+
+    def __init__(self, keyring: KeyRing, run_id: str, senders=None):
+        super().__init__(keyring, run_id, KIND, senders)
 
 
 class MapReceiver(MapGate):
@@ -315,8 +343,8 @@ class MapReceiver(MapGate):
     than any taken from that source (else ``replay``) and no later than the next world tick (``wrong_tick``);
     :meth:`stale` is the age bound when a map is due to be used."""
 
-    def __init__(self, keyring: KeyRing, run_id: str, max_age_s: float):
-        super().__init__(keyring, run_id)
+    def __init__(self, keyring: KeyRing, run_id: str, max_age_s: float, senders=None):
+        super().__init__(keyring, run_id, senders)
         self.max_age_s = max_age_s
         self.newest: dict[str, int] = {}  # per source, the newest seq taken
 

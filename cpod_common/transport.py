@@ -54,7 +54,7 @@ RETRY_S = 0.5  # between two attempts to reach the router [s]
 LEASE_MS = 1000  # transport/link/tx/lease: a silent peer is dropped after this long [ms]
 ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9-]*/[^\s,]+$")
 USER_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")  # a Zenoh user name (the router's dictionary is user:password lines)
-BRIDGE_ID = "v2v_bridge"  # the bridge's liveliness id, and the dst of its per-source uplink reports
+BRIDGE_ID = "v2v_bridge"  # the bridge's identity (cpod_common.roster), and the dst of its per-source uplink reports
 CLOCKS = ("lockstep", "realtime")
 EXIT_USAGE = 2  # bad flags, bad scenario
 EXIT_STARTUP = 3  # the run could not start (peers missing after the startup timeout)
@@ -405,11 +405,14 @@ def open_session(args: argparse.Namespace, prog: str = "cpod", startup: Startup 
     sys.exit(EXIT_STARTUP)
 
 
-def await_token(session, key: str, startup: Startup, what: str, hint: str) -> None:
-    """Until the liveliness token ``key`` is there (a liveliness query answers it), saying so every few seconds;
-    after the startup timeout, give up with ``hint`` (exit 3); exit 0 when stopped while waiting."""
+def await_token(session, key: str, startup: Startup, what: str, hint: str,
+                genuine: Callable[[object], bool] = lambda _key: True) -> None:
+    """Until a liveliness token on ``key`` (a key expression) that ``genuine`` takes is there (a liveliness
+    query answers it), saying so every few seconds; after the startup timeout, give up with ``hint`` (exit 3);
+    exit 0 when stopped while waiting."""
     while True:
-        if any(r.ok is not None for r in session.liveliness().get(key, timeout=min(1.0, max(startup.left(), 0.05)))):
+        replies = session.liveliness().get(key, timeout=min(1.0, max(startup.left(), 0.05)))
+        if any(r.ok is not None and genuine(r.ok.key_expr) for r in replies):
             return
         if startup.stopping.is_set():
             sys.exit(0)

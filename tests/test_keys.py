@@ -14,12 +14,15 @@ BAD_IDS = ["", "a/b", "/a", "a/", "*", "**", "a*", "$*", "a$b", "#", "a?b", "a b
            "@a", "é", "x" * 65, None, 1, 1.5, b"ego", ["ego"]]
 
 ids = st.from_regex(r"[A-Za-z0-9_.-]{1,64}", fullmatch=True)
+proofs = st.from_regex(r"[A-Za-z0-9_-]{1,128}", fullmatch=True)
+PROOF = "A" * 86  # the base64url of a 64-byte signature
 
 
 def all_keys(k: Keys, a: str = "veh1", b: str = "ego") -> list[str]:
     return [k.sensors(a), k.control(a), k.control_all(), k.decision(), k.decision(a),
             k.v2v_tx(a), k.v2v_tx_all(), k.v2v_rx(b, a), k.v2v_stats(), k.tick(), k.truth(),
-            k.alive("world", a), k.alive_all(), k.all()]
+            k.v2v_request(a), k.v2v_request_all(), k.alive("world", a, PROOF), k.alive_of("world", a),
+            k.alive_all(), k.all()]
 
 
 def test_formats():
@@ -35,7 +38,10 @@ def test_formats():
     assert K.v2v_stats() == "cpod/run42/v2v/stats"
     assert K.tick() == "cpod/run42/world/tick"
     assert K.truth() == "cpod/run42/world/truth"
-    assert K.alive("ego", "ego") == "cpod/run42/alive/ego/ego"
+    assert K.v2v_request("ego") == "cpod/run42/v2v/request/ego"
+    assert K.v2v_request_all() == "cpod/run42/v2v/request/*"
+    assert K.alive("ego", "ego", "p-_9") == "cpod/run42/alive/ego/ego/p-_9"
+    assert K.alive_of("ego", "ego") == "cpod/run42/alive/ego/ego/*"
     assert K.alive_all() == "cpod/run42/alive/**"
     assert K.all() == "cpod/run42/**"
 
@@ -51,7 +57,10 @@ def test_wildcards_match_what_they_should():
     assert not ke(K.control_all()).intersects(ke(K.sensors("veh7")))
     assert ke(K.v2v_tx_all()).includes(ke(K.v2v_tx("veh7")))
     assert not ke(K.v2v_tx_all()).intersects(ke(K.v2v_rx("ego", "veh7")))
-    assert ke(K.alive_all()).includes(ke(K.alive("iov", "veh7")))
+    assert ke(K.alive_all()).includes(ke(K.alive("iov", "veh7", PROOF)))
+    assert ke(K.alive_of("iov", "veh7")).includes(ke(K.alive("iov", "veh7", PROOF)))
+    assert not ke(K.alive_of("iov", "veh7")).intersects(ke(K.alive("iov", "veh8", PROOF)))
+    assert ke(K.v2v_request_all()).includes(ke(K.v2v_request("veh7")))
     assert ke(K.all()).includes(ke(K.truth()))
     # Runs are isolated from each other.
     other = Keys("run43")
@@ -60,10 +69,11 @@ def test_wildcards_match_what_they_should():
 
 
 @settings(max_examples=200, deadline=None)
-@given(run=ids, a=ids, b=ids)
-def test_parse_round_trip(run, a, b):
+@given(run=ids, a=ids, b=ids, proof=proofs)
+def test_parse_round_trip(run, a, b, proof):
     k = Keys(run)
-    assert k.parse_alive(k.alive(a, b)) == (a, b)
+    assert k.parse_alive(k.alive(a, b, proof)) == (a, b, proof)
+    assert k.parse_v2v_request(k.v2v_request(a)) == a
     assert k.parse_v2v_rx(k.v2v_rx(a, b)) == (a, b)
     assert k.parse_v2v_tx(k.v2v_tx(a)) == a
     assert k.parse_control(k.control(a)) == a
@@ -72,16 +82,17 @@ def test_parse_round_trip(run, a, b):
 
 
 def test_parse_accepts_zenoh_key_expr():
-    assert K.parse_alive(zenoh.KeyExpr(K.alive("world", "veh1"))) == ("world", "veh1")
+    assert K.parse_alive(zenoh.KeyExpr(K.alive("world", "veh1", PROOF))) == ("world", "veh1", PROOF)
     assert K.parse_v2v_rx(zenoh.KeyExpr(K.v2v_rx("ego", "veh1"))) == ("ego", "veh1")
     assert K.parse_v2v_tx(zenoh.KeyExpr(K.v2v_tx("veh1"))) == "veh1"
 
 
 @pytest.mark.parametrize("key", [
-    "", "cpod", "cpod/run42", "cpod/run42/alive", "cpod/run42/alive/ego",
-    "cpod/run42/alive/ego/v1/x", "cpod/run43/alive/ego/v1", "xpod/run42/alive/ego/v1",
-    "cpod/run42/alive/*/v1", "cpod/run42/alive/ego/**", "cpod/run42/alive/ego/$*",
-    "cpod/run42/alive//v1", "cpod/run42/v2v/rx/ego/v1", "/cpod/run42/alive/ego/v1",
+    "", "cpod", "cpod/run42", "cpod/run42/alive", "cpod/run42/alive/ego", "cpod/run42/alive/ego/v1",
+    "cpod/run42/alive/ego/v1/x/y", "cpod/run43/alive/ego/v1/x", "xpod/run42/alive/ego/v1/x",
+    "cpod/run42/alive/*/v1/x", "cpod/run42/alive/ego/**", "cpod/run42/alive/ego/$*/x",
+    "cpod/run42/alive//v1/x", "cpod/run42/v2v/rx/ego/v1", "/cpod/run42/alive/ego/v1/x",
+    "cpod/run42/alive/ego/v1/*", "cpod/run42/alive/ego/v1/a.b", "cpod/run42/alive/ego/v1/" + "x" * 129,
 ])
 def test_parse_alive_rejects(key):
     with pytest.raises(ValueError, match="key"):
@@ -127,11 +138,19 @@ def test_invalid_ids_raise_naming_the_argument(bad):
     with pytest.raises(ValueError, match="src"):
         K.v2v_rx("ok", bad)
     with pytest.raises(ValueError, match="service"):
-        K.alive(bad, "ok")
+        K.alive(bad, "ok", PROOF)
     with pytest.raises(ValueError, match="vid"):
-        K.alive("ok", bad)
+        K.alive("ok", bad, PROOF)
+    with pytest.raises(ValueError, match="dst"):
+        K.v2v_request(bad)
     with pytest.raises(ValueError, match="thing"):
         validate_id(bad, "thing")
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*", "a.b", "x" * 129, None, b"p"])
+def test_a_bad_proof_is_refused(bad):
+    with pytest.raises(ValueError, match="proof"):
+        K.alive("ego", "ego", bad)
 
 
 def test_valid_ids_pass_through():

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from cpod_common import messages as m
 from cpod_common.messages import (
     ACC_ACTIONS, CPOD_ACTIONS, INTENTIONS, MAX_ITEMS, MAX_PAYLOAD, SCHEMA_VERSION,
-    Control, Decision, GroundTruth, LinkStats, MessageError, ObjectState, OwnState,
+    Control, Decision, GroundTruth, LinkRequest, LinkStats, MessageError, ObjectState, OwnState,
     PlannerStats, RunManifest, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth,
     decode, decode_as, encode, tick_out_of_order, validate,
 )
@@ -79,6 +79,8 @@ SAMPLES = [
     decision(iov=None, beliefs={}, a_acc="CONSTANT", a_cpod="DEACTIVE"),
     LinkStats(src="veh1", dst="ego", tick=4, bytes_total=1000, bytes_tick=200, messages=5,
               dropped=1),
+    LinkRequest(sender="ego", seq=2, t=0.5, tick=6, sources=("iov",)),
+    LinkRequest(sender="ego", seq=3, t=1.0, tick=11, sources=()),
     vtruth(),
     vtruth("veh2", role="crossing", intention="AGGRESSIVE"),
     GroundTruth(tick=1, t=0.1, vehicles=(vtruth(), vtruth("veh2")), collisions=(("ego", "veh2"),)),
@@ -654,3 +656,9 @@ def test_tick_out_of_order_takes_each_tick_in_turn_and_the_closing_repeat():
     assert tick_out_of_order(t(7, done=True), 7) is None  # the world's closing Tick repeats the last tick
     assert tick_out_of_order(t(7), 7) == "replay" and tick_out_of_order(t(3), 7) == "replay"
     assert tick_out_of_order(t(9), 7) == "wrong_tick"
+
+
+@pytest.mark.parametrize("sources, problem", [(("ego",), "its own map"), (("iov", "iov"), "duplicate source")])
+def test_a_link_request_asks_for_other_vehicles_once_each(sources, problem):
+    with pytest.raises(MessageError, match=problem):
+        encode(LinkRequest(sender="ego", seq=1, t=0.0, tick=0, sources=sources))

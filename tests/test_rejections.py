@@ -6,7 +6,7 @@ import msgpack
 import pytest
 
 from cpod_common.messages import MAX_PAYLOAD, Control, MessageError, Tick, decode_as, encode
-from cpod_common.rejections import Rejections, reason_of, summary
+from cpod_common.rejections import ATTACKS, Rejections, attacks_seen, reason_of, summary
 
 
 def test_the_first_of_each_kind_is_logged_once_then_only_counted():
@@ -26,6 +26,15 @@ def test_the_first_of_each_kind_is_logged_once_then_only_counted():
 def test_the_summary_totals_the_services_that_reported():
     s = summary({"world": {"control/late": 2}, "ego": {"rx/replay": 1, "tick/schema": 4}, "iov-iov": None})
     assert s == {"ego": {"rx/replay": 1, "tick/schema": 4}, "iov-iov": None, "world": {"control/late": 2}, "total": 7}
+
+
+def test_attacks_seen_counts_only_what_no_honest_message_causes():
+    s = summary({"world": {"alive/forged": 3, "control/late": 2}, "ego": {"alive/forged": 1, "rx/bad_signature": 2,
+                 "rx/replay": 5}, "v2v_bridge": {"subscription/unrequested": 4, "request/bad_signature": 1,
+                 "tx/unknown_key": 1}, "iov-iov": None})
+    assert attacks_seen(s) == {"forged_token": 4, "unauthorised_subscription": 4, "forged_link_request": 1,
+                               "forged_map": 3}
+    assert attacks_seen(summary({"world": {}, "ego": None})) == dict.fromkeys(ATTACKS, 0)  # a clean run: zeros
 
 
 def _reason(data, cls=Control) -> str:

@@ -1,4 +1,5 @@
-"""Signed sensing maps (cpod_common.signing), no Zenoh: the envelope, keys, and a receiver's checks."""
+"""Signed sensing maps and link requests (cpod_common.signing), no Zenoh: the envelope, keys, and a receiver's
+checks."""
 
 import math
 import subprocess
@@ -8,8 +9,8 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from cpod_common import scenarios, signing
-from cpod_common.messages import SensingMap, SensorSpec, encode
+from cpod_common import roster, scenarios, signing
+from cpod_common.messages import LinkRequest, SensingMap, SensorSpec, encode
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,7 +35,7 @@ def ring(keys, me=None):
 
 
 def test_a_signed_map_verifies_and_its_size_is_known_without_signing(keys):
-    data = signing.MapSigner(ring(keys, "iov").private, "run1", "iov").seal(smap())
+    data = signing.Signer(ring(keys, "iov").private, "run1", "iov").seal(smap())
     got, reason, _ = signing.MapGate(ring(keys), "run1").check("iov", data)
     assert reason is None and got == smap()
     assert len(data) == signing.signed_size(len(encode(smap())), "iov", 3, 0.3)
@@ -54,15 +55,15 @@ def test_a_signed_map_verifies_and_its_size_is_known_without_signing(keys):
 ])
 def test_a_bad_envelope_is_rejected_with_its_reason(keys, case, reason):
     gate = signing.MapGate(ring(keys), "run1")
-    signer = signing.MapSigner(ring(keys, "iov").private, "run1", "iov")
+    signer = signing.Signer(ring(keys, "iov").private, "run1", "iov")
     good = signer.seal(smap())
     src = "iov"
     if case == "wrong_key":
-        data = signing.MapSigner(ring(keys, "ego").private, "run1", "iov").seal(smap())
+        data = signing.Signer(ring(keys, "ego").private, "run1", "iov").seal(smap())
     elif case == "impostor":
-        data = signing.MapSigner(signing.new_private_key(), "run1", "iov").seal(smap())
+        data = signing.Signer(signing.new_private_key(), "run1", "iov").seal(smap())
     elif case == "other_run":
-        data = signing.MapSigner(ring(keys, "iov").private, "run2", "iov").seal(smap())
+        data = signing.Signer(ring(keys, "iov").private, "run2", "iov").seal(smap())
     elif case == "flipped_body":
         w = msgpack.unpackb(good, raw=False)
         w["body"] = encode(smap(x=9.0))
@@ -87,7 +88,7 @@ def test_a_bad_envelope_is_rejected_with_its_reason(keys, case, reason):
 
 
 def test_the_receiver_rejects_a_replay_a_future_seq_and_a_stale_map(keys):
-    signer = signing.MapSigner(ring(keys, "iov").private, "run1", "iov")
+    signer = signing.Signer(ring(keys, "iov").private, "run1", "iov")
     rx = signing.MapReceiver(ring(keys), "run1", max_age_s=0.5)
     assert rx.accept("iov", signer.seal(smap(seq=3, t=0.3)), world_tick=3)[1] is None
     assert rx.accept("iov", signer.seal(smap(seq=3, t=0.3)), world_tick=3)[1] == "replay"  # the same again
@@ -107,11 +108,42 @@ def test_a_key_directory_must_hold_every_connected_vehicles_key(keys, tmp_path):
         signing.KeyRing.from_dir(tmp_path, ["ego", "iov"], "iov")
 
 
+def test_a_map_is_taken_only_from_a_connected_vehicle(keys):
+    data = signing.Signer(ring(keys, "ego").private, "run1", "ego").seal(smap(sender="ego"))
+    assert signing.MapGate(ring(keys), "run1").check("ego", data)[1] is None
+    assert signing.MapGate(ring(keys), "run1", senders=["iov"]).check("ego", data)[1] == "unknown_key"
+
+
+def test_a_link_request_is_signed_in_an_envelope_of_its_own(keys):
+    req = LinkRequest("ego", 2, 0.5, 6, ("iov",))
+    data = signing.Signer(ring(keys, "ego").private, "run1", "ego").seal(req)
+    gate = signing.EnvelopeGate(ring(keys), "run1", signing.REQUEST_KIND)
+    assert gate.check("ego", data) == (req, None, "")
+    assert gate.check("iov", data)[1] == "wrong_sender"  # the ego's request on the IOV's key
+    forged = signing.Signer(signing.new_private_key(), "run1", "ego").seal(req)
+    assert gate.check("ego", forged)[1] == "bad_signature"
+    # a map never passes for a request, nor a request for a map: each kind has its own envelope and domain
+    as_map = signing.Signer(ring(keys, "ego").private, "run1", "ego").seal(smap(sender="ego"))
+    assert gate.check("ego", as_map)[1] == "wrong_kind"
+    assert signing.MapGate(ring(keys), "run1").check("ego", data)[1] == "wrong_kind"
+    w = msgpack.unpackb(data, raw=False)
+    w["kind"] = signing.KIND
+    assert signing.MapGate(ring(keys), "run1").check("ego", msgpack.packb(w, use_bin_type=True))[1] == "bad_signature"
+
+
+def test_a_vehicle_may_not_take_the_name_of_a_service(tmp_path):
+    text = scenarios.resolve("t_junction").read_text().replace('id = "hidden"', 'id = "world"')
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(roster.RosterError, match="'world'"):
+        roster.members(scenarios.load(p))
+
+
 def test_insecure_keys_are_labelled_and_differ_per_run():
     a = signing.KeyRing.insecure_keys("run1", ["iov"], "iov")
     b = signing.KeyRing.insecure_keys("run2", ["iov"], "iov")
     assert a.insecure and "INSECURE" in a.where
-    data = signing.MapSigner(a.private, "run1", "iov").seal(smap())
+    data = signing.Signer(a.private, "run1", "iov").seal(smap())
     assert signing.MapGate(a, "run1").check("iov", data)[1] is None
     assert signing.MapGate(b, "run1").check("iov", data)[1] == "bad_signature"
 
@@ -120,11 +152,13 @@ def test_keygen_is_one_command_and_does_not_overwrite(tmp_path):
     cmd = [sys.executable, "-m", "cpod_common.cli", "keygen", "--scenario", "t_junction", "--out", str(tmp_path / "k")]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    connected = [v.id for v in scenarios.load("t_junction").vehicles if v.connected]
+    owners = roster.ids(scenarios.load("t_junction"))
+    assert owners == ["world", "v2v_bridge", "ego", "iov", "hidden"]  # every service, connected or not
     assert sorted(p.name for p in (tmp_path / "k").iterdir()) == sorted(
-        f"{v}.{e}" for v in connected for e in ("key", "pub"))
+        f"{v}.{e}" for v in owners for e in ("key", "pub"))
     assert (tmp_path / "k" / "iov.key").stat().st_mode & 0o077 == 0
-    signing.KeyRing.from_dir(tmp_path / "k", connected, "iov")
+    for me in owners:
+        signing.KeyRing.from_dir(tmp_path / "k", owners, me)
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and "exists" in again.stderr
 

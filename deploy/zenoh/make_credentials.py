@@ -1,23 +1,23 @@
 """Fresh Zenoh passwords for the compose deployment: ``python deploy/zenoh/make_credentials.py``.
 
-The users are the user names of the ACL subjects in router.json5 (read with Zenoh's own JSON5 parser, so it
-needs the eclipse-zenoh package of the venv). For each user it writes a random password to
+The users are the user names of the ACL subjects in router.json5 (read with Zenoh's own JSON5 parser; run it
+with the venv's Python, which has eclipse-zenoh and cpod). For each user it writes a random password to
 ``secrets/<user>.password`` (mode 600; compose mounts it in that service's container only) and the router's
-dictionary ``credentials.txt`` (``user:password`` lines, mode 600). ``--keep`` keeps the passwords that
-already exist and only makes the missing ones. Restart the router and the services afterwards.
+dictionary ``credentials.txt`` (``user:password`` lines, mode 600), as ``cpod run`` does for each run
+(cpod_common.access_control). ``--keep`` keeps the passwords that already exist and only makes the missing
+ones. Restart the router and the services afterwards.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import secrets
 import sys
 from pathlib import Path
 
+from cpod_common.access_control import new_password, password_file, write_credentials
+
 HERE = Path(__file__).resolve().parent
-PASSWORD_BYTES = 24  # 32 URL-safe characters: never a ':' (the dictionary's separator) nor a newline
 
 
 def acl_users(config: Path) -> list[str]:
@@ -30,15 +30,6 @@ def acl_users(config: Path) -> list[str]:
     return list(dict.fromkeys(users))
 
 
-def write_private(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    tmp.replace(path)
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--config", type=Path, default=HERE / "router.json5", help="the router config [%(default)s]")
@@ -47,12 +38,10 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     passwords = {}
     for user in acl_users(args.config):
-        path = args.out / "secrets" / f"{user}.password"
+        path = password_file(args.out, user)
         old = path.read_text().splitlines()[0].strip() if args.keep and path.is_file() else ""
-        passwords[user] = old or secrets.token_urlsafe(PASSWORD_BYTES)
-        if not old:
-            write_private(path, passwords[user] + "\n")
-    write_private(args.out / "credentials.txt", "".join(f"{u}:{pw}\n" for u, pw in passwords.items()))
+        passwords[user] = old or new_password()
+    write_credentials(args.out, passwords)
     print(f"{len(passwords)} users ({', '.join(passwords)}): {args.out / 'credentials.txt'}, "
           f"{args.out / 'secrets'}/<user>.password")
     return 0

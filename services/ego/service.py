@@ -15,11 +15,9 @@ from cpod_common import signing
 from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_args, close_recording, open_recording,
                                    recording_options)
 from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
-from cpod_common.keys import Keys
 from cpod_common.run_manifest import agree_with_world, manifest_of
-from cpod_common.transport import (BRIDGE_ID, Startup, await_token, log, open_session, parse_or_exit,
-                                   writable_out_dir)
-from services.iov.service import VehicleNode, build_parser as vehicle_parser, load_trial
+from cpod_common.transport import Startup, log, open_session, parse_or_exit, writable_out_dir
+from services.iov.service import VehicleNode, await_bridge, build_parser as vehicle_parser, load_trial
 
 SERVICE = "ego"
 EGO_REPORT = "ego.json"
@@ -61,10 +59,7 @@ def main(argv=None) -> int:
     session = open_session(args, "cpod-ego", startup)
     agree_with_world(session, manifest_of(SERVICE, scenario.ego.id, args, scenario), startup, "cpod-ego",
                      args.connect)
-    # the bridge's token, before this vehicle's: it has then seen the bridge's subscriptions (the bridge declares
-    # them first), so its Control of tick 0 reaches the bridge too
-    await_token(session, Keys(args.run_id).alive("v2v_bridge", BRIDGE_ID), startup, "the V2V bridge",
-                f"start cpod-v2v-bridge with --run-id {args.run_id}")
+    await_bridge(session, args, scenario, keyring, startup)
     node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)
     # loop
     try:

@@ -7,7 +7,9 @@ Each tick k:
 3. for every connected source it subscribes to, it waits for the bridge's LinkStats of tick k: the maps of
    tick k (if the link delivered any) have arrived before it;
 4. the agent acts on the frame and the newest V2V maps; the subscriptions follow ``agent.v2v_sources()``
-   (declared or undeclared *before* the Control goes out); then the Control k is published.
+   (declared or undeclared, and when they changed a LinkRequest signed by this vehicle's key put on
+   ``v2v/request/<id>``, *before* the Control goes out: the bridge opens a link only on such a request);
+   then the Control k is published.
 The run ends on the world's Tick with ``done``; the vehicle then stays until the world has gone (at most
 :data:`AFTER_RUN_S`), so that the world, which writes the results, is the first process of a run to end.
 
@@ -15,7 +17,8 @@ Before its liveliness token, a vehicle asks the world for the run's manifest (cp
 refuses to run a different trial (exit 2), then waits for the bridge's token; while it waits it says for
 what, and after the startup timeout it gives up (exit 3), as it does when the world goes away before tick 0.
 
-Every vehicle watches the liveliness of the connected vehicles and of the bridge (docs/faults.md). A source
+Every vehicle watches the liveliness of the connected vehicles and of the bridge (docs/faults.md), counting
+a token only with its owner's proof (cpod_common.liveliness; a forged one is refused and counted). A source
 whose token goes away mid-run is *lost*: the vehicle waits for its link reports no more, drops its
 subscription and tells the agent (``set_cooperative_available(src, False)``, when the agent has it); with
 the bridge lost, every source is. ``report()`` (the ego's ``ego.json``) keeps when each loss was noticed.
@@ -33,10 +36,12 @@ from typing import Callable
 
 from cpod_common import scenarios, signing
 from cpod_common.keys import Keys
+from cpod_common.liveliness import roster_of, token_key
 from cpod_common.run_manifest import agree_with_world, manifest_of
-from cpod_common.messages import (LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as, encode,
-                                  tick_out_of_order)
+from cpod_common.messages import (LinkRequest, LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as,
+                                  encode, tick_out_of_order)
 from cpod_common.rejections import Rejections
+from cpod_common.roster import Member
 from cpod_common.service_agents import AgentUnavailable, make_agent
 from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_after_world_arg,
                                    add_clock_args, add_transport_args, await_token, close_session,
@@ -80,9 +85,11 @@ class VehicleNode:
         self.world_tick = -1  # the newest world Tick taken (each must be the one after)
         self.report_tick: dict[str, int] = {}  # per source, the newest link report towards this vehicle
         self.keyring = keyring if keyring is not None else signing.keyring_for(args, scenario, vid)
-        self.gate = signing.MapReceiver(self.keyring, args.run_id, scenario.link.max_map_age_s)
-        self.signer = (signing.MapSigner(self.keyring.private, args.run_id, vid)
-                       if self.connected and self.keyring.private is not None else None)
+        self.gate = signing.MapReceiver(self.keyring, args.run_id, scenario.link.max_map_age_s, senders=self.sources)
+        self.signer = signing.Signer(self.keyring.private, args.run_id, vid)  # its maps and link requests
+        self.roster = roster_of(keys, scenario, self.keyring)
+        self.requested: frozenset = frozenset()  # the sources of the last link request (none sent: none)
+        self.request_seq = 0
         self.uplink_report = -1  # newest tick of the bridge's uplink report for this vehicle
         self.reports: set[tuple[str, int]] = set()  # (src, tick) of LinkStats towards this vehicle
         self.pending: dict[str, list[SensingMap]] = {}  # maps received per source, not yet given to the agent
@@ -99,6 +106,7 @@ class VehicleNode:
         self.control_pub = session.declare_publisher(keys.control(vid))
         self.decision_pub = session.declare_publisher(keys.decision(vid)) if hasattr(agent, "last_decision") else None
         self.tx_pub = session.declare_publisher(keys.v2v_tx(vid)) if self.connected else None
+        self.request_pub = session.declare_publisher(keys.v2v_request(vid))
         self.raw_pub = session.declare_publisher(bench_raw_key(keys, vid)) if self.connected and latency_probe else None
         self.subs = [session.declare_subscriber(keys.sensors(vid), self.inbox.handler("frame")),
                      session.declare_subscriber(keys.tick(), self.inbox.handler("tick")),
@@ -108,19 +116,25 @@ class VehicleNode:
         self.subs.append(session.liveliness().declare_subscriber(  # timed on arrival: the main thread may be planning
             keys.alive_all(), self.inbox.handler("alive", lambda s: (s, monotonic(), time.time())), history=True))
         self.rx_subs: dict[str, object] = {}
-        self.follow_sources(agent.v2v_sources())
-        self.token = session.liveliness().declare_token(keys.alive(service, vid))
+        self.follow_sources(agent.v2v_sources(), 0)
+        self.token = session.liveliness().declare_token(token_key(keys, self.keyring.private, Member(vid, service)))
 
     # ------------------------------------------------------------------ V2V subscriptions
-    def follow_sources(self, sources) -> None:
+    def follow_sources(self, sources, tick: int) -> None:
         """Declare ``v2v/rx/<me>/<src>`` for each wanted source, undeclare the others (on demand); never a lost
-        source's, nor any with the bridge lost."""
+        source's, nor any with the bridge lost. When that changes the set, ask the bridge for it from ``tick``
+        on, in a signed LinkRequest (after the declarations, so the bridge has seen them when it takes it)."""
         want = set() if BRIDGE_ID in self.lost else set(sources) - set(self.lost)
         for src in sorted(set(self.rx_subs) - want):
             self.rx_subs.pop(src).undeclare()
         for src in sorted(want - set(self.rx_subs)):
             self.rx_subs[src] = self.session.declare_subscriber(
                 self.keys.v2v_rx(self.vid, src), self.inbox.handler("map", lambda s, src=src: (src, payload(s))))
+        if want != self.requested:
+            self.request_seq += 1
+            req = LinkRequest(self.vid, self.request_seq, tick * self.scenario.sim.dt, tick, tuple(sorted(want)))
+            self.request_pub.put(self.signer.seal(req))
+            self.requested = frozenset(want)
 
     # ------------------------------------------------------------------ events
     def handle(self, ev) -> None:
@@ -194,11 +208,10 @@ class VehicleNode:
         (``monotonic``, ``time``) and when this thread acted on it (``handled``): a planning ego acts after its
         decision in hand."""
         sample, at, wall = arrival
-        try:
-            service, vid = self.keys.parse_alive(sample.key_expr)
-        except ValueError as e:
-            self.rejected.add("alive", "invalid", str(e))
+        member = self.roster.member_of(sample.key_expr, is_put(sample), self.rejected)
+        if member is None:
             return
+        service, vid = member.service, member.id
         if service == "world":
             self.world_alive = is_put(sample)
             return
@@ -215,7 +228,7 @@ class VehicleNode:
             if hook is not None:
                 for src in sorted(self.connected_ids) if vid == BRIDGE_ID else [vid]:
                     hook(src, False)
-            self.follow_sources(self.agent.v2v_sources())
+            self.follow_sources(self.agent.v2v_sources(), self.tick + 1)
 
     def gone(self, src: str) -> bool:
         """No link reports will come for ``src``: it, or the bridge, is lost."""
@@ -274,7 +287,7 @@ class VehicleNode:
             # on demand: no subscriber at the bridge, no encoding; and only every [v2v] map_period_s, the rate at
             # which the ego reads a map (docs/services.md): no metered byte goes unused
             if k % self.scenario.map_every == 0 and self.tx_pub.matching_status.matching:
-                data = self.signer.seal(frame.map) if self.signer is not None else encode(frame.map)
+                data = self.signer.seal(frame.map)
                 if self.latency_probe:
                     self.latency["tx"].append((self.vid, frame.map.seq, monotonic()))
                 self.tx_pub.put(data)
@@ -292,7 +305,7 @@ class VehicleNode:
         decision = getattr(self.agent, "last_decision", None)
         if self.decision_pub is not None and decision is not None and decision.tick == k:
             self.decision_pub.put(encode(decision))
-        self.follow_sources(self.agent.v2v_sources())  # before the Control: the bridge sees it in that order
+        self.follow_sources(self.agent.v2v_sources(), k + 1)  # before the Control: the bridge sees it in that order
         self.control_pub.put(encode(control))
 
     def run(self) -> int:
@@ -343,7 +356,7 @@ def build_parser(prog: str = "cpod-iov", ego: bool = False) -> argparse.Argument
     p.add_argument("--out", type=Path, default=None, help="run folder for this process's reports [CPOD_OUT]")
     p.add_argument("--latency-probe", action="store_true", help="benchmark: also put maps on a raw key and log times")
     add_after_world_arg(p)
-    signing.add_key_dir_arg(p, signs=True)
+    signing.add_key_dir_arg(p)
     return p
 
 
@@ -365,6 +378,14 @@ def load_trial(prog: str, args):
         print(f"{prog}: error: --scenario: {e}", file=sys.stderr)
         sys.exit(2)
     return scenario, scenario.draw(args.seed)
+
+
+def await_bridge(session, args, scenario, keyring, startup: Startup) -> None:
+    """Until the bridge's genuine token is there: it declares its subscriptions before it, so a vehicle that has
+    seen it knows them, and its Control of tick 0 (and its first link request) reaches the bridge too."""
+    keys = Keys(args.run_id)
+    await_token(session, keys.alive_of(BRIDGE_ID, BRIDGE_ID), startup, "the V2V bridge",
+                f"start cpod-v2v-bridge with --run-id {args.run_id}", roster_of(keys, scenario, keyring).genuine)
 
 
 def main(argv=None) -> int:
@@ -389,10 +410,7 @@ def main(argv=None) -> int:
     session = open_session(args, "cpod-iov", startup)
     agree_with_world(session, manifest_of(SERVICE, args.vehicle, args, scenario), startup, "cpod-iov",
                      args.connect)
-    # the bridge's token, before this vehicle's: it has then seen the bridge's subscriptions (the bridge declares
-    # them first), so its Control of tick 0 reaches the bridge too
-    await_token(session, Keys(args.run_id).alive("v2v_bridge", BRIDGE_ID), startup, "the V2V bridge",
-                f"start cpod-v2v-bridge with --run-id {args.run_id}")
+    await_bridge(session, args, scenario, keyring, startup)  # before this vehicle's own token
     node = VehicleNode(SERVICE, args, session, scenario, agent, latency_probe=args.latency_probe, keyring=keyring)
     # loop, shutdown
     try:

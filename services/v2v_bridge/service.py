@@ -1,13 +1,16 @@
 """The V2V bridge service (``cpod-v2v-bridge``): the emulated radio between vehicles, on demand and metered.
 
 For every connected source ``src`` and every other vehicle ``dst`` it holds an rx publisher on
-``v2v/rx/<dst>/<src>``. A link is *open* while that publisher is matched (the receiver subscribes); the bridge
-subscribes to ``v2v/tx/<src>`` only while one of ``src``'s links is open, so an unwanted map is never even
-encoded at the source. Per tick k, in two phases (docs/services.md, "Lockstep and V2V timing"):
+``v2v/rx/<dst>/<src>``. A link is *open* while ``dst`` asks for it, in a LinkRequest signed by ``dst``'s key on
+``v2v/request/<dst>`` (the newest one due), and that publisher is matched (``dst`` subscribes): a subscriber
+that nobody asked for opens nothing, is refused (``subscription/unrequested``) and gets nothing from the
+bridge. The bridge subscribes to ``v2v/tx/<src>`` only while one of ``src``'s links is open, so an unwanted
+map is never even encoded at the source. Per tick k, in two phases (docs/services.md, "Lockstep and V2V
+timing"):
 
 - **settle k** (once every vehicle's Control k-1 has arrived here; or the world's Tick k has, plus the wait
-  of one tick timeout, when the world went on without a vehicle): read the
-  matching status of every rx publisher, (un)declare the tx subscriptions, then put one uplink report
+  of one tick timeout, when the world went on without a vehicle): take the requests due and the matching
+  status of every rx publisher, (un)declare the tx subscriptions, then put one uplink report
   ``LinkStats(src, "v2v_bridge", k)`` per connected source. A source handles its frame k only after its
   report, by which time it has seen the bridge's tx declaration (same link, sent earlier).
 - **deliver k** (once the truth k and the map k of every subscribed source are here): apply the link model
@@ -17,8 +20,8 @@ encoded at the source. Per tick k, in two phases (docs/services.md, "Lockstep an
 A vehicle whose liveliness token goes away mid-run is *gone* (docs/faults.md): the bridge waits for
 neither its Control nor its map any more, and its links as a source close (no more reports for them).
 
-It announces itself (its liveliness token) as soon as it is wired, and says every few seconds which
-vehicles it still waits for before tick 0. Like a vehicle, it first agrees with the world's run manifest,
+It announces itself (its liveliness token, with its proof: cpod_common.liveliness) as soon as it is wired,
+and says every few seconds which vehicles it still waits for before tick 0; it counts only genuine tokens. Like a vehicle, it first agrees with the world's run manifest,
 and after the run stays until the world has gone.
 
 Range uses the true positions of the tick (``world/truth``), exactly as the in-process Simulation does; the
@@ -35,9 +38,11 @@ from pathlib import Path
 from cpod_common import scenarios, signing
 from cpod_common.keys import Keys
 from cpod_common.link_model import Link, link_rng
+from cpod_common.liveliness import roster_of, token_key
 from cpod_common.messages import (Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode,
                                   tick_out_of_order)
 from cpod_common.rejections import Rejections
+from cpod_common.roster import Member
 from cpod_common.run_manifest import agree_with_world, manifest_of
 from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
@@ -48,7 +53,8 @@ from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
-KEY_KINDS = {"map": "tx", "truth": "truth", "control": "control", "tick": "tick", "alive": "alive"}
+KEY_KINDS = {"map": "tx", "request": "request", "truth": "truth", "control": "control", "tick": "tick",
+             "alive": "alive"}
 REALTIME_WAIT_SHARE = 0.3  # realtime: wait at most this share of a tick for late maps [dt]
 VEHICLE_SERVICES = ("ego", "iov")
 AFTER_RUN_S = 30.0  # after the run, the bridge waits at most this long for the world to go [s]
@@ -85,19 +91,25 @@ class Bridge:
         self.uplink = {s: [0, 0, 0] for s in self.sources}  # bytes total, bytes this tick, messages
         self.rejected = Rejections(lambda text: log(SERVICE, text))  # docs/security.md
         # a map is taken only signed by its source's key (cpod_common.signing): a forged one is neither
-        # delivered nor metered
-        self.gate = signing.MapGate(keyring if keyring is not None else signing.keyring_for(args, scenario, None),
-                                    args.run_id)
+        # delivered nor metered; a link opens only on its receiver's signed request
+        keyring = keyring if keyring is not None else signing.keyring_for(args, scenario, BRIDGE_ID)
+        self.gate = signing.MapGate(keyring, args.run_id, senders=self.sources)
+        self.request_gate = signing.EnvelopeGate(keyring, args.run_id, signing.REQUEST_KIND, senders=self.ids)
+        self.roster = roster_of(keys, scenario, keyring)
+        self.requests: dict[str, list[tuple[int, frozenset]]] = {}  # per receiver: (from tick, sources), by seq
+        self.request_seq: dict[str, int] = {}  # per receiver, the newest request seq taken
+        self.unrequested: set[tuple[str, str]] = set()  # links matched at the last settle that nobody asked for
         # wiring
         self.stats_pub = session.declare_publisher(keys.v2v_stats())
         self.rx_pubs = {(s, d): session.declare_publisher(keys.v2v_rx(d, s)) for (s, d) in self.links}
         self.tx_subs: dict[str, object] = {}
-        self.subs = [session.declare_subscriber(keys.truth(), self.inbox.handler("truth")),
+        self.subs = [session.declare_subscriber(keys.v2v_request_all(), self.inbox.handler("request")),
+                     session.declare_subscriber(keys.truth(), self.inbox.handler("truth")),
                      session.declare_subscriber(keys.tick(), self.inbox.handler("tick")),
                      session.declare_subscriber(keys.control_all(), self.inbox.handler("control")),
                      session.liveliness().declare_subscriber(keys.alive_all(), self.inbox.handler("alive"),
                                                              history=True)]
-        self.token = session.liveliness().declare_token(keys.alive(SERVICE, BRIDGE_ID))
+        self.token = session.liveliness().declare_token(token_key(keys, keyring.private, Member(BRIDGE_ID, SERVICE)))
 
     # ------------------------------------------------------------------ events
     def handle(self, ev) -> None:
@@ -107,6 +119,8 @@ class Bridge:
         try:
             if kind == "map":
                 self.on_map(*value)
+            elif kind == "request":
+                self.on_request(self.keys.parse_v2v_request(value.key_expr), payload(value))
             elif kind == "truth":
                 self.on_truth(decode_as(payload(value), GroundTruth))
             elif kind == "control":
@@ -114,11 +128,11 @@ class Bridge:
             elif kind == "tick":
                 self.on_tick(decode_as(payload(value), Tick))
             elif kind == "alive":
-                service, vid = self.keys.parse_alive(value.key_expr)
-                if service == "world":
+                member = self.roster.member_of(value.key_expr, is_put(value), self.rejected)
+                if member is not None and member.service == "world":
                     self.world_alive = is_put(value)
-                if service in VEHICLE_SERVICES:
-                    (self.alive.add if is_put(value) else self.alive.discard)(vid)
+                if member is not None and member.service in VEHICLE_SERVICES:
+                    (self.alive.add if is_put(value) else self.alive.discard)(member.id)
         except MessageError as e:
             self.rejected.error(KEY_KINDS.get(kind, kind), e)
         except ValueError as e:  # a key that does not parse
@@ -145,6 +159,34 @@ class Bridge:
             up[0] += len(data)
             up[1] += len(data)
             up[2] += 1
+
+    def on_request(self, dst: str, data: bytes) -> None:
+        """A LinkRequest on ``v2v/request/<dst>``: signed by dst, newer than the last one taken, for connected
+        sources, not too far ahead. One made for a tick already settled holds from the next settle."""
+        req, reason, detail = self.request_gate.check(dst, data)
+        if req is None:
+            self.rejected.add("request", reason, detail)
+        elif req.seq <= self.request_seq.get(dst, -1):
+            self.rejected.add("request", "replay", f"{dst} link request seq {req.seq} after {self.request_seq[dst]}")
+        elif not set(req.sources) <= set(self.sources):
+            self.rejected.add("request", "invalid", f"{dst} asks for maps of {', '.join(req.sources)}, not all "
+                                                    f"connected vehicles")
+        elif req.tick > max(self.world_tick, self.settled) + 2:
+            self.rejected.add("request", "wrong_tick", f"{dst} link request for tick {req.tick} at world tick "
+                                                       f"{self.world_tick}")
+        else:
+            self.request_seq[dst] = req.seq
+            self.requests.setdefault(dst, []).append((req.tick, frozenset(req.sources)))
+
+    def requested(self, k: int) -> set[tuple[str, str]]:
+        """The links (src, dst) that their receivers ask for at tick k: per receiver its newest request due."""
+        out = set()
+        for dst, reqs in self.requests.items():
+            due = [r for r in reqs if r[0] <= k]
+            if due:
+                self.requests[dst] = [due[-1]] + [r for r in reqs if r[0] > k]
+                out |= {(src, dst) for src in due[-1][1]}
+        return out
 
     def on_truth(self, gt: GroundTruth) -> None:
         # the world puts a tick's truth right after its Tick (one session, in order)
@@ -190,8 +232,14 @@ class Bridge:
         return k in self.tick_at and monotonic() - self.tick_at[k] >= self.wait_s
 
     def settle(self, k: int) -> None:
-        """Fix the link state for tick k from the rx matching status; report per source."""
-        now_open = {link for link, pub in self.rx_pubs.items() if pub.matching_status.matching and link[0] in self.alive}
+        """Fix the link state for tick k from the requests due and the rx matching status; report per source."""
+        matched = {link for link, pub in self.rx_pubs.items() if pub.matching_status.matching}
+        wanted = self.requested(k)
+        for src, dst in sorted(matched - wanted - self.unrequested):  # a listener nobody asked for: nothing for it
+            self.rejected.add("subscription", "unrequested", f"a subscriber on v2v/rx/{dst}/{src}, which {dst} has "
+                                                             f"not asked for (no signed link request)")
+        self.unrequested = matched - wanted
+        now_open = {link for link in matched & wanted if link[0] in self.alive}
         if self.rec is not None and now_open != self.open:
             set_time(self.rec, k, k * self.scenario.sim.dt)
             for src, dst in sorted(now_open ^ self.open):
@@ -307,7 +355,7 @@ def build_parser():
     add_transport_args(p)
     add_clock_args(p)
     p.add_argument("--out", type=Path, default=None, help="run folder for the recording and v2v_bridge.json [CPOD_OUT]")
-    signing.add_key_dir_arg(p, signs=False)
+    signing.add_key_dir_arg(p)
     add_after_world_arg(p)
     add_recording_args(p)
     return p
@@ -322,7 +370,7 @@ def main(argv=None) -> int:
         print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
         return 2
     out = writable_out_dir(args, "cpod-v2v-bridge")
-    keyring = signing.service_keyring("cpod-v2v-bridge", args, scenario, None)
+    keyring = signing.service_keyring("cpod-v2v-bridge", args, scenario, BRIDGE_ID)
     record, connect = recording_options(args)
     rec = open_recording(SERVICE, args.run_id, out, record=record, connect=connect)
     # session, the run's manifest, wiring

@@ -3,9 +3,13 @@
 It runs :class:`~cpod_common.world.World` and :class:`~cpod_common.metrics.RunRecorder` exactly as the
 in-process :class:`~cpod_common.simulation.Simulation` does. It answers on ``world/manifest`` with the run's
 manifest (cpod_common.run_manifest), logging every service that asks with another one (it refuses to run).
-Before tick 0 it waits until every vehicle of the scenario and the bridge hold their liveliness tokens,
-saying every few seconds which are missing; after the startup timeout it names them, with a hint, and exits 3. Each tick k it puts the Tick, the ground truth and
-every SensorFrame, then collects the Controls of tick k:
+Before tick 0 it waits until every vehicle of the scenario and the bridge hold their liveliness tokens (a
+token counts only with its owner's proof, cpod_common.liveliness), saying every few seconds which are
+missing; after the startup timeout it names them, with a hint, and exits 3. A service of the run known to be
+gone before tick 0 (its token withdrawn, or, under ``cpod run``, ``--supervised`` and the launcher's notice
+on stdin that its process died) fails the start at once: exit 3, and a ``results.json`` whose ``error`` says
+why. Each tick k it puts the Tick, the ground truth and every SensorFrame, then collects the Controls of
+tick k:
 
 - ``lockstep``: until every vehicle's Control k is in, or ``--tick-timeout-s``; a late vehicle's command is
   held and logged;
@@ -25,15 +29,18 @@ from __future__ import annotations
 import json
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
-from cpod_common import run_console, scenarios
+from cpod_common import run_console, scenarios, signing
 from cpod_common.keys import Keys
 from cpod_common.launcher import RunLog, finite_or_null
+from cpod_common.liveliness import roster_of, token_key
 from cpod_common.messages import Control, Decision, LinkStats, MessageError, RunManifest, Tick, decode_as, encode
 from cpod_common.metrics import RunRecorder
-from cpod_common.rejections import Rejections, summary as rejected_summary
+from cpod_common.rejections import Rejections, attacks_seen, summary as rejected_summary
+from cpod_common.roster import WORLD, members
 from cpod_common.run_manifest import as_dict, describe, differences, manifest_of
 from cpod_common.recording import (WorldRecording, add_recording_args, blueprint, close_recording, log_event,
                                    open_recording, recording_options, set_time)
@@ -55,9 +62,11 @@ STATS_BEHIND = 3  # LinkStats of a tick more than this far behind the world's ar
 
 
 class WorldNode:
-    def __init__(self, args, session, scenario, trial, out: Path | None):
+    def __init__(self, args, session, scenario, trial, out: Path | None, keyring: signing.KeyRing | None = None):
         self.args, self.session, self.scenario, self.out = args, session, scenario, out
         self.keys = keys = Keys(args.run_id)
+        keyring = keyring if keyring is not None else signing.keyring_for(args, scenario, WORLD)
+        self.roster = roster_of(keys, scenario, keyring)  # who may hold which token (cpod_common.liveliness)
         self.world = World(scenario, trial)
         self.ego = scenario.ego.id
         self.iov = iov_of(scenario)
@@ -71,7 +80,7 @@ class WorldNode:
         self.stopping = install_stop_signals(self.inbox)
         self.alive: set[tuple[str, str]] = set()
         # the liveliness tokens (service, id) the run needs: every vehicle and the bridge
-        self.need = {("ego" if vid == self.ego else "iov", vid) for vid in self.world.ids} | {("v2v_bridge", BRIDGE_ID)}
+        self.need = {(m.service, m.id) for m in members(scenario) if m.id != WORLD}
         self.controls: dict[int, dict[str, Control]] = {}
         self.decisions: dict[int, Decision] = {}
         self.in_force: Decision | None = None  # the ego's latest decision, as the recorder wants it
@@ -84,7 +93,7 @@ class WorldNode:
         self.lost: dict[str, int] = {}  # vehicle or bridge id -> the tick it was noticed at
         self.lost_at: dict[str, float] = {}  # -> when [monotonic s]
         self.events: list[dict] = []
-        self.error: str | None = None  # why the run ended early (the ego lost)
+        self.error: str | None = None  # why the run ended early (the ego lost), or could not start
         self.wall_s: float | None = None
         self.rejected = Rejections(lambda text: log(SERVICE, text))  # docs/security.md
         self.stats_tick: dict[tuple[str, str], int] = {}  # per link (or uplink), the newest LinkStats tick taken
@@ -103,7 +112,7 @@ class WorldNode:
         self.manifest = manifest_of(SERVICE, SERVICE, args, scenario)
         self.refused: dict[str, str] = {}  # service/vehicle -> how its manifest differs from the run's
         self.manifest_answer = declare_answer(session, keys.manifest(), self.answer_manifest)
-        self.token = session.liveliness().declare_token(keys.alive(SERVICE, SERVICE))
+        self.token = session.liveliness().declare_token(token_key(keys, keyring.private, members(scenario)[0]))
         # recording (Rerun): the scene, Fig. 5's series and the events; this process sends the one blueprint
         record, connect = recording_options(args)
         hidden = next((v.id for v in scenario.vehicles if v.role == "obstacle"), None)
@@ -139,6 +148,9 @@ class WorldNode:
         if kind == "manifest_bad":
             self.rejected.error("manifest", MessageError(value))
             return
+        if kind == "notice":
+            self.on_notice(value)
+            return
         try:
             if kind == "control":
                 self.on_control(self.keys.parse_control(value.key_expr), decode_as(payload(value), Control))
@@ -147,17 +159,37 @@ class WorldNode:
             elif kind == "stats":
                 self.on_stats(decode_as(payload(value), LinkStats))
             elif kind == "alive":
-                token = self.keys.parse_alive(value.key_expr)
-                if is_put(value):
+                member = self.roster.member_of(value.key_expr, is_put(value), self.rejected)
+                token = None if member is None else (member.service, member.id)
+                if token is None:
+                    pass
+                elif is_put(value):
                     self.alive.add(token)
                 else:
                     self.alive.discard(token)
-                    if self.started and self.done_tick is None and token in self.need:  # mid-run
-                        self.mark_lost(*token)
+                    if token in self.need and self.done_tick is None:
+                        if self.started:
+                            self.mark_lost(*token)
+                        else:  # the run cannot start without it (it is never taken back)
+                            self.fail_start(f"{member.token_name} went away (its liveliness token) before tick 0")
         except MessageError as e:
             self.rejected.error(kind, e)
         except ValueError as e:  # a key that does not parse
             self.rejected.add(kind, "invalid", str(e))
+
+    def on_notice(self, line: str) -> None:
+        """A line of the launcher on stdin (``--supervised``): ``gone <child> <why>``: a child process of the run
+        died. Before tick 0 the start fails at once; later the liveliness watch decides (docs/faults.md)."""
+        what, _, rest = line.partition(" ")
+        if what != "gone" or not rest:
+            log(SERVICE, f"ignored a line on stdin that is no launcher notice: {line[:80]!r}")
+        elif not self.started:
+            self.fail_start(f"{rest} before tick 0")
+
+    def fail_start(self, why: str) -> None:
+        if self.error is None:
+            self.error = f"the run cannot start: {why}"
+            log(SERVICE, self.error)
 
     # The semantic checks (docs/security.md): a valid message with a wrong sender, tick or seq is rejected and
     # counted, never held, and changes nothing. The tick collected is ``world.tick``.
@@ -226,9 +258,11 @@ class WorldNode:
 
     # ------------------------------------------------------------------ the run
     def wait_for_peers(self, startup: Startup) -> set[tuple[str, str]]:
-        """Until every service of the run is up, saying every few seconds which are not; the missing ones."""
+        """Until every service of the run is up (or one is known gone: ``error``), saying every few seconds which
+        are not; the missing ones."""
+        ready = lambda: self.need <= self.alive or self.error is not None  # noqa: E731
         while not self.stopping.is_set() and startup.left() > 0:
-            if self.wait_for(lambda: self.need <= self.alive, monotonic() + min(startup.left(), WAIT_REPORT_S)):
+            if self.wait_for(ready, monotonic() + min(startup.left(), WAIT_REPORT_S)):
                 break
             if not self.stopping.is_set():
                 startup.waiting(self.missing_text(self.need - self.alive))
@@ -350,7 +384,7 @@ class WorldNode:
     def end_reason(self, interrupted: bool) -> str:
         w = self.world
         if self.error is not None:
-            return "ego_lost"
+            return "ego_lost" if self.started else "start_failed"
         if interrupted:
             return "signal"
         return self.recorder.end(w, self.goal_s, self.scenario.sim.resolve_standstill) or "time_limit"
@@ -371,13 +405,15 @@ class WorldNode:
         return self.recorder.end(self.world, self.goal_s, self.scenario.sim.resolve_standstill) is not None
 
     def finish(self) -> None:
-        """Tell every service the run is over, and collect the bridge's last reports."""
+        """Tell every service the run is over, and collect the bridge's last reports (of a run that started)."""
         w = self.world
         # the done Tick is always the next in the sequence: after an early end (a signal, the ego lost) the Tick
         # of w.tick is already out, and receivers take each Tick number once, in turn
         n = max(w.tick, getattr(self, "last_published", -1) + 1)
         self.done_tick = n
         self.tick_pub.put(encode(Tick(n, n * w.dt, w.dt, True)))
+        if not self.started:
+            return
         self.wait_for(lambda: set(self.sources) <= self.final_reports | self.reported_since(n) or BRIDGE_ID in self.lost,
                       monotonic() + FINAL_WAIT_S)
 
@@ -407,6 +443,7 @@ class WorldNode:
         ego = self.ego_report() if not partial else None
         sim_s = w.tick * w.dt
         wall = self.wall_s
+        rejected = self.rejected_entry(ego, wait=not partial)
         return self.log.results(
             scenario=sc.name, mode=(ego or {}).get("mode", os.environ.get("CPOD_EGO_MODE")), seed=self.args.seed,
             ticks=w.tick, collisions=list(w.collisions), metrics=self.recorder.summary(len(w.collisions)),
@@ -420,7 +457,8 @@ class WorldNode:
                    "realtime_factor": round(sim_s / wall, 2) if wall else None,
                    "links": {f"{s}->{d}": b for (s, d), b in sorted(self.link_totals.items())},
                    "ego_v2v": {k: ego[k] for k in ("v2v_messages", "ignored", "bad_messages") if k in ego} if ego else None,
-                   "stale_controls": self.stale_controls, "rejected": self.rejected_entry(ego, wait=not partial)})
+                   "stale_controls": self.stale_controls, "rejected": rejected,
+                   "attacks_seen": attacks_seen(rejected)})
 
     def close(self) -> None:
         close_recording(self.rec)  # first: the token goes with the session, and the others end when it goes
@@ -436,8 +474,30 @@ def build_parser():
                    help="once every service is up, wait this long before tick 0: time for a viewer or an attached "
                         "tool (cpod_common.hostile) to connect [CPOD_START_DELAY_S, default 0]")
     p.add_argument("--quiet", action="store_true", help="no line per simulated second")
+    p.add_argument("--supervised", action="store_true",
+                   help="started by `cpod run`: its notices on stdin (`gone <child> <why>`: a process of the run "
+                        "died) fail the start at once when they come before tick 0")
+    signing.add_key_dir_arg(p)
     add_recording_args(p)
     return p
+
+
+def read_notices(inbox: Inbox) -> None:
+    """Queue every line of stdin (the launcher's notices), on a thread of its own, until end of file."""
+    def read():
+        for line in sys.stdin:
+            if line.strip():
+                inbox.put("notice", line.strip())
+
+    threading.Thread(target=read, name="launcher-notices", daemon=True).start()
+
+
+def write_results(out: Path, res: dict) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(finite_or_null(res), indent=2) + "\n")
+    tmp.replace(out / "results.json")  # whole or not at all, even when killed while writing
+    log(SERVICE, f"results: {out / 'results.json'}")
 
 
 def main(argv=None) -> int:
@@ -455,24 +515,34 @@ def main(argv=None) -> int:
         print(f"cpod-world: error: --scenario: {e}", file=sys.stderr)
         return 2
     trial = scenario.draw(args.seed)
+    keyring = signing.service_keyring("cpod-world", args, scenario, WORLD)
     # session, wiring
     startup = Startup("cpod-world", args.startup_timeout_s)
     session = open_session(args, "cpod-world", startup)
-    node = WorldNode(args, session, scenario, trial, out)
+    node = WorldNode(args, session, scenario, trial, out, keyring=keyring)
+    if args.supervised:
+        read_notices(node.inbox)
     try:
         missing = node.wait_for_peers(startup)
         if node.stopping.is_set():
             return 0
-        if missing:
+        if missing and node.error is None:
             where = (f"the same Zenoh router (by default every service is a client of {DEFAULT_ROUTER}: `cpod router` "
                      f"starts one; the README has the recipe)" if args.mode == "client" else
                      "a Zenoh network that reaches this world (give each one --connect to it)")
-            print(f"cpod-world: error: after {startup.timeout_s:g} s these services are not up: "
-                  f"{node.missing_text(missing)}; start each with --run-id {args.run_id} on {where}", file=sys.stderr)
+            node.error = (f"after {startup.timeout_s:g} s these services are not up: {node.missing_text(missing)}; "
+                          f"start each with --run-id {args.run_id} on {where}")
+        if node.error is None:
+            log(SERVICE, f"every service of the run is up{f'; tick 0 in {delay:g} s' if delay > 0 else ''}")
+        if node.error is None and delay > 0:  # a service gone during the delay fails the start too
+            node.wait_for(lambda: node.error is not None, monotonic() + delay)
+            if node.stopping.is_set():
+                return 0
+        if node.error is not None:  # the start failed: end the others, leave results.json, and say why (last)
             node.finish()
+            write_results(out, node.results(interrupted=False))
+            print(f"cpod-world: error: {node.error}", file=sys.stderr, flush=True)
             return EXIT_STARTUP
-        if delay > 0 and not node.wait_for(lambda: False, monotonic() + delay) and node.stopping.is_set():
-            return 0
         # loop
         completed = node.run(args.quiet)
         interrupted = not completed and node.error is None
@@ -481,12 +551,7 @@ def main(argv=None) -> int:
             print(f"cpod-world: error: {node.error}", file=sys.stderr, flush=True)
         node.finish()
         # shutdown: the results (partial when stopped early: docs/faults.md)
-        res = node.results(interrupted=interrupted)
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = out / "results.json.tmp"
-        tmp.write_text(json.dumps(finite_or_null(res), indent=2) + "\n")
-        tmp.replace(out / "results.json")  # whole or not at all, even when killed while writing
-        log(SERVICE, f"results: {out / 'results.json'}")
+        write_results(out, node.results(interrupted=interrupted))
         return EXIT_EGO_LOST if node.error is not None else 0
     finally:
         node.close()

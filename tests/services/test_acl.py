@@ -56,8 +56,8 @@ def test_a_vehicle_cannot_put_on_another_vehicles_keys(router):
     # the iov's session: the router's ingress rule dropped it
     assert got["iov_matched"]["control/ego"] is True
     # a forged liveliness token is not seen either: the ego is not "alive" through the iov
-    assert "alive/iov/iov" in got["world"]["alive"]
-    assert "alive/ego/ego" not in got["world"]["alive"]
+    assert "alive/iov/iov/proof" in got["world"]["alive"]
+    assert "alive/ego/ego/proof" not in got["world"]["alive"]
 
 
 def test_a_vehicle_cannot_read_the_ground_truth(router):
@@ -177,8 +177,9 @@ def _probe_forge(port: int, keys) -> dict:
              "sensors/ego": ("world", keys.sensors("ego")), "tick": ("world", keys.tick()),
              "rx/ego/iov": ("v2v_bridge", keys.v2v_rx("ego", "iov")), "tx/hidden": ("hidden", keys.v2v_tx("hidden"))}
     legit_pubs = {tag: (who, s[who].declare_publisher(key)) for tag, (who, key) in legit.items()}
-    tokens = [s["iov"].liveliness().declare_token(keys.alive("ego", "ego")),  # forged
-              s["iov"].liveliness().declare_token(keys.alive("iov", "iov"))]
+    # a token's last chunk is its owner's proof (cpod_common.liveliness); the ACL alone decides here
+    tokens = [s["iov"].liveliness().declare_token(keys.alive("ego", "ego", "proof")),  # forged
+              s["iov"].liveliness().declare_token(keys.alive("iov", "iov", "proof"))]
     _wait_matched(list(own.values()) + [p for _, p in legit_pubs.values()])
     matched = {tag: bool(p.matching_status.matching) for tag, p in attacker.items()}
     for _ in range(N):
@@ -190,7 +191,7 @@ def _probe_forge(port: int, keys) -> dict:
         for pub in own.values():
             pub.put(b"iov")
     _wait(lambda: all(len(v) >= N for d in got.values() for k, v in d.items() if k != "alive")
-          and "alive/iov/iov" in got["world"]["alive"])
+          and "alive/iov/iov/proof" in got["world"]["alive"])
     del subs, tokens
     for session in s.values():
         session.close()

@@ -1,4 +1,5 @@
-"""`cpod run`: every service its own process, peer to peer on loopback, to the end of the run."""
+"""`cpod run`: every service its own process, each a client of the run's own router on loopback, to the end of
+the run."""
 
 import signal
 import subprocess
@@ -22,6 +23,8 @@ def test_a_lockstep_run_completes(runs, scenario, mode):
     assert res["engine"] == "distributed" and res["clock"] == "lockstep"
     assert res["ticks"] > 50 and res["late"] == [] and not res["interrupted"]
     assert res["v2v_bytes_bridge"] == res["v2v_bytes_ego"] == ego["v2v_bytes"]
+    assert res["attacks_seen"] == {"forged_token": 0, "unauthorised_subscription": 0, "forged_link_request": 0,
+                                   "forged_map": 0}  # a clean run: no honest message looks like an attack
     assert (len(res["decisions"]) > 0) == (mode != "driver")
 
 
@@ -48,5 +51,5 @@ def test_a_signal_stops_every_child(sig, tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert code == 128 + sig and took < 8
-    assert len(pids) == 5 and not any(alive(p) for p in pids)
+    assert len(pids) == 6 and not any(alive(p) for p in pids)  # the run's router and its five services
     assert "stopped by signal" in proc.stderr.read()

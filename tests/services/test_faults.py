@@ -181,7 +181,7 @@ def test_a_signal_mid_run_leaves_partial_results_a_readable_recording_and_no_pro
     run.proc.send_signal(sig)
     code = run.wait(30)
     assert code == 128 + sig
-    assert len(pids) == 5 and not any(alive(p) for p in pids.values())
+    assert len(pids) == 6 and not any(alive(p) for p in pids.values())
     res = run.results()
     assert res["partial"] and res["interrupted"] and res["end_reason"] == "signal"
     assert res["ticks_done"] == res["ticks"] >= 10 and res["events"] == []

@@ -6,7 +6,7 @@ import pytest
 from .support import EGO_AGENT_ERROR, strip_wall
 
 ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "manifest", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
-               "world_bad_messages", "stale_controls", "rejected"}
+               "world_bad_messages", "stale_controls", "rejected", "attacks_seen"}
 CASES = [("t_junction", "probe-schedule"), ("single_lane", "probe-schedule"), ("t_junction", "driver")]
 if EGO_AGENT_ERROR is None:
     CASES += [("t_junction", "cpod"), ("single_lane", "cpod")]
