@@ -1,13 +1,16 @@
-"""A hostile publisher: a corpus of bad messages on every key the services subscribe to, during a run.
+"""A hostile insider: a corpus of bad messages on every key the services subscribe to, during a run.
 
     python -m cpod_common.hostile --attach runs/<run>        # a `cpod run` in progress (its endpoints.json)
     python -m cpod_common.hostile --run-id ID --scenario S --connect tcp/127.0.0.1:7447   # any deployment
-    ... [--seed N] [--impostor] [--out hostile.json]
+    ... [--seed N] [--impostor] [--tokens] [--listen-rx] [--out hostile.json]
 
-It joins the run's Zenoh network as one more peer (or client), holds no liveliness token, and subscribes only
-to ``world/tick`` (its pace) and ``v2v/tx/*`` (genuine signed maps to replay later; it never subscribes to
-an rx key, which would open a V2V link at the bridge). From world tick ``--start-tick`` on, for every tick it
-puts one message on each target key, of a kind taken in turn from the corpus:
+``--attach`` joins the run's own router (a ``cpod run`` is closed: cpod_common.launcher) with the credentials
+of the run folder: it stands for an insider who has stolen every password of the run, and opens one client
+session per identity (world, bridge, every vehicle), putting each message through the session of the user
+whom the run's access-control list lets put on that key. Without ``--attach`` it is one session (the flags'
+``--user``, if any). It holds no genuine token, and subscribes only to ``world/tick`` (its pace) and
+``v2v/tx/*`` (genuine signed maps to replay later), both as the bridge. From world tick ``--start-tick`` on,
+for every tick it puts one message on each target key, of a kind taken in turn from the corpus:
 
 ``truncated`` (a valid message cut short), ``random_bytes``, ``wrong_type`` (a field of the wrong type),
 ``nan_inf``, ``huge_array`` (600 entries, over the 512 allowed), ``unknown_schema`` (``v`` not 1), ``wrong_kind``
@@ -16,13 +19,20 @@ puts one message on each target key, of a kind taken in turn from the corpus:
 signed map of then, replayed); on map keys also ``forged`` (a fresh map signed by the publisher's own key);
 and once every 25 ticks one ``too_large`` payload (over 1 MiB) on one key in turn.
 
-Target keys: every vehicle's sensors and control (and the control key of a vehicle that does not exist),
-the ego's decision, the tx key of every connected vehicle, the rx key of every link, stats, tick and truth.
-Liveliness is left out: a token carries no payload, and a forged token is the ACL's business (docs/security.md).
+Target keys: every vehicle's sensors and control (and, on one session, the control key of a vehicle that does
+not exist: no user of a closed run may put there), the ego's decision, the tx key of every connected vehicle,
+the rx key of every link, stats, tick and truth.
 
 ``--impostor``: only ``forged`` maps, on ``v2v/rx/<ego>/<src>`` and ``v2v/tx/<src>`` of every connected
 ``src``: the newest genuine map of the source with its positions moved 5 m, the next seq and time, signed by
 an impostor's key.
+
+``--tokens``: instead of the corpus, forged liveliness tokens, each through the session of the identity it
+names (so the ACL lets it through; only the token's proof, cpod_common.liveliness, tells it): per identity
+one with a made-up proof and one signed by an impostor's key, and a copy of every genuine token it has seen;
+all declared on even ticks and withdrawn on odd ones. ``--listen-rx``: it also subscribes, as the ego, to
+``v2v/rx/<ego>/<src>`` of every connected source (a listener the ego never asked for) and reports what it
+heard (``heard``: per source, the seq and size of every map).
 
 Every random draw comes from ``default_rng([seed, 9, tick])``. It ends on the world's closing Tick (or
 SIGTERM) and writes ``--out``: how many it sent per ``<key>/<kind>``, the total, and the SHA-256 (first 16 hex
@@ -32,6 +42,7 @@ digits) of every forged map, which the tests look for among the maps the ego acc
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import hashlib
 import json
@@ -44,13 +55,14 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
-from . import scenarios, signing
+from . import roster, scenarios, signing
 from .keys import Keys
+from .liveliness import token_key
 from .messages import (MAX_PAYLOAD, Control, Decision, GroundTruth, LinkStats, MessageError, ObjectState,
                        OwnState, PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth, decode_as,
                        encode)
 from .transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
-                        log, open_session, payload, resolve)
+                        is_put, log, open_session, payload, resolve)
 
 HOSTILE_STREAM = 9
 SERVICE = "hostile"
@@ -71,7 +83,7 @@ def _cov() -> tuple:
 class Corpus:
     """Builds the messages of one tick for each target key."""
 
-    def __init__(self, scenario, run_id: str, seed: int, impostor_key):
+    def __init__(self, scenario, run_id: str, seed: int, impostor_key, nobody: bool = True):
         self.sc, self.keys, self.seed = scenario, Keys(run_id), seed
         self.ids = [v.id for v in scenario.vehicles]
         self.ego = scenario.ego.id
@@ -81,7 +93,7 @@ class Corpus:
         self.captured: dict[str, dict[int, bytes]] = {src: {} for src in self.connected}  # src -> seq -> envelope
         # target keys: (key expression, key kind, message type, the vehicle of the key or None)
         t = [(self.keys.sensors(v), "sensors", SensorFrame, v) for v in self.ids]
-        t += [(self.keys.control(v), "control", Control, v) for v in self.ids + ["mallory"]]
+        t += [(self.keys.control(v), "control", Control, v) for v in self.ids + (["mallory"] if nobody else [])]
         t += [(self.keys.decision(self.ego), "decision", Decision, self.ego)]
         t += [(self.keys.v2v_tx(s), "tx", SignedMapT, s) for s in self.connected]
         t += [(self.keys.v2v_rx(d, s), "rx", SignedMapT, s) for s in self.connected for d in self.ids if d != s]
@@ -201,7 +213,7 @@ class Corpus:
 
     def seal(self, m: SensingMap) -> bytes:
         """``m`` in an envelope signed by the impostor's key (which is nobody's in the key directory)."""
-        return signing.MapSigner(self.key, self.run_id, m.sender).seal(m)
+        return signing.Signer(self.key, self.run_id, m.sender).seal(m)
 
     def wire(self, typ, vid, cur, rng) -> dict:
         if typ is SignedMapT:
@@ -265,35 +277,89 @@ class SignedMapT:
     """Marker: the signed SensingMap envelope of the tx and rx keys."""
 
 
+def owner_of(kk: str, vid: str | None, ego: str) -> str | None:
+    """The identity whom a closed run's access control lets put on a target key of kind ``kk`` (of ``vid``);
+    None for a key nobody may put on (a vehicle that does not exist)."""
+    if kk in ("sensors", "tick", "truth"):
+        return roster.WORLD
+    if kk in ("rx", "stats"):
+        return roster.BRIDGE
+    if kk == "decision":
+        return ego
+    return vid if vid != "mallory" else None  # control, tx: the vehicle's own
+
+
+def forged_tokens(keys: Keys, scenario, impostor_key) -> list[tuple[str, str]]:
+    """(identity, key) of the tokens ``--tokens`` forges: per identity of the run one with a made-up proof and
+    one signed by an impostor's key."""
+    out = []
+    for m in roster.members(scenario):
+        out.append((m.id, keys.alive(m.service, m.id, "A" * 86)))
+        out.append((m.id, token_key(keys, impostor_key, m)))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------- the process
 def build_parser() -> argparse.ArgumentParser:
     p = ServiceParser(prog="python -m cpod_common.hostile", description=__doc__.split("\n\n")[0])
     add_transport_args(p)
     p.add_argument("--attach", type=Path, default=None, metavar="DIR",
-                   help="a local `cpod run`'s folder: its endpoints.json gives the run id, scenario, seed, endpoints")
+                   help="a local `cpod run`'s folder: its endpoints.json gives the run id, scenario, seed, the "
+                        "router and the credentials folder (every user's password: an insider)")
     p.add_argument("--impostor", action="store_true", help="only forged maps, signed by an impostor's key")
+    p.add_argument("--tokens", action="store_true",
+                   help="instead of the corpus: forged and copied liveliness tokens, declared and withdrawn")
+    p.add_argument("--listen-rx", action="store_true",
+                   help="also subscribe, as the ego, to the ego's rx keys, and report what was heard")
     p.add_argument("--start-tick", type=int, default=5, help="publish from this world tick on")
     p.add_argument("--out", type=Path, default=None, help="where to write what was sent [default hostile.json]")
     return p
 
 
+def attach(args) -> Path:
+    """Take the run id, scenario, seed and router from ``--attach``'s endpoints.json; the credentials folder.
+    Raises UsageError naming the file and what is wrong."""
+    path = args.attach / "endpoints.json"
+    try:
+        info = json.loads(path.read_text())
+        router, creds = info["router"], Path(info["credentials"])
+        run_id, scenario, seed = info["run_id"], info["scenario"], info["seed"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise UsageError(f"--attach: cannot read {path} ({type(e).__name__}: {e}); is it the folder of a "
+                         f"`cpod run` in progress?") from None
+    args.run_id = args.run_id or run_id
+    args.scenario = args.scenario or scenario
+    args.seed = args.seed if args.seed is not None else str(seed)
+    args.connect = args.connect or [router]
+    args.mode = args.mode or "client"
+    return creds
+
+
+def open_sessions(args, scenario, creds: Path | None) -> dict:
+    """One session per identity of the run, each logged in with its password from ``creds``; or, with no
+    credentials folder, the one session of the flags under every identity's name."""
+    from .access_control import password_file
+    from .transport import Startup, _read_password
+
+    startup = Startup("hostile", args.startup_timeout_s)  # the run's router may not listen yet
+    if creds is None:
+        one = open_session(args, "hostile", startup)
+        return {m.id: one for m in roster.members(scenario)}
+    out = {}
+    for m in roster.members(scenario):
+        a = copy.copy(args)
+        a.user, a.password = m.id, _read_password(str(password_file(creds, m.id)), "--attach")
+        out[m.id] = open_session(a, "hostile", startup)
+    return out
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.attach is not None:
-        try:
-            info = json.loads((args.attach / "endpoints.json").read_text())
-        except (OSError, ValueError) as e:
-            print(f"{parser.prog}: error: --attach: cannot read {args.attach / 'endpoints.json'}: {e}", file=sys.stderr)
-            return 2
-        args.run_id = args.run_id or info["run_id"]
-        args.scenario = args.scenario or info["scenario"]
-        args.seed = args.seed if args.seed is not None else str(info["seed"])
-        args.connect = args.connect or list(info["endpoints"].values())
-        args.mode = args.mode or "peer"  # cpod run's services are peers: a peer reaches each of them
-        local = args.attach / "zenoh-local.json5"
-        args.config = args.config or (str(local) if local.is_file() else None)
+    creds = None
     try:
+        if args.attach is not None:
+            creds = attach(args)
         resolve(args)
         scenario = scenarios.load(args.scenario)
     except (UsageError, scenarios.ScenarioError) as e:
@@ -301,25 +367,67 @@ def main(argv=None) -> int:
         return 2
     rng = np.random.default_rng([args.seed, HOSTILE_STREAM])
     impostor_key = signing._ed25519().Ed25519PrivateKey.from_private_bytes(rng.bytes(32))
-    corpus = Corpus(scenario, args.run_id, args.seed, impostor_key)
+    corpus = Corpus(scenario, args.run_id, args.seed, impostor_key, nobody=creds is None)
     out = args.out or Path("hostile.json")
 
     import zenoh
 
-    session = open_session(args)
+    try:
+        sessions = open_sessions(args, scenario, creds)
+    except UsageError as e:
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        return 2
     inbox = Inbox()
     stopping = install_stop_signals(inbox)
     keys = Keys(args.run_id)
+    ego = scenario.ego.id
     pubs: dict[str, object] = {}
 
-    def pub(key: str):
+    def pub(key: str, who: str):
         if key not in pubs:
-            pubs[key] = session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE,
-                                                  congestion_control=zenoh.CongestionControl.BLOCK)  # none dropped
+            pubs[key] = sessions[who].declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE,
+                                                        congestion_control=zenoh.CongestionControl.BLOCK)
         return pubs[key]
 
-    subs = [session.declare_subscriber(keys.tick(), inbox.handler("tick")),
-            session.declare_subscriber(keys.v2v_tx_all(), inbox.handler("tx"))]
+    vid_of = {t[0]: t[3] for t in corpus.targets}
+    bridge = sessions[roster.BRIDGE]  # may subscribe to both
+    subs = [bridge.declare_subscriber(keys.tick(), inbox.handler("tick")),
+            bridge.declare_subscriber(keys.v2v_tx_all(), inbox.handler("tx"))]
+    heard: dict[str, list] = {}
+    heard_lock = threading.Lock()
+    if args.listen_rx:
+        def listen(src):
+            def cb(sample):
+                data = payload(sample)
+                try:
+                    seq = signing.open_envelope(data).seq
+                except MessageError:
+                    seq = None
+                with heard_lock:
+                    heard[src].append([seq, len(data)])
+            return cb
+
+        for src in corpus.connected:
+            if src != ego:
+                heard[src] = []
+                subs.append(sessions[ego].declare_subscriber(keys.v2v_rx(ego, src), listen(src)))
+    genuine: dict[str, str] = {}  # genuine token key -> its identity, as seen
+    forged_list = forged_tokens(keys, scenario, impostor_key)
+    own_forged = {key for _, key in forged_list}
+    if args.tokens:
+        def seen(sample):
+            if is_put(sample):
+                try:
+                    _, vid, _ = keys.parse_alive(sample.key_expr)
+                except ValueError:
+                    return
+                key = str(sample.key_expr)
+                if key not in own_forged:  # not one of its own forgeries, seen coming back
+                    with heard_lock:
+                        genuine.setdefault(key, vid)
+
+        subs.append(sessions[roster.WORLD].liveliness().declare_subscriber(keys.alive_all(), seen, history=True))
+    held: list = []  # the tokens declared now (withdrawn on the next odd tick)
     sent: Counter = Counter()
     forged: list[str] = []
     world_tick, first, last = -1, None, None
@@ -353,21 +461,52 @@ def main(argv=None) -> int:
                 continue  # a tick well behind the run (more are queued): attack the run where it is now
             first = world_tick if first is None else first
             last = world_tick
+            if args.tokens:
+                toggle_tokens(sessions, world_tick, held, forged_list, genuine, heard_lock, sent)
+                continue
             batch = corpus.impostor_batch(world_tick) if args.impostor else corpus.batch(world_tick)
             for key, kk, ck, data in batch:
-                pub(key).put(data)
+                who = owner_of(kk, vid_of[key], ego)
+                if who is None:
+                    continue
+                pub(key, who).put(data)
                 sent[f"{kk}/{ck}"] += 1
                 if ck == "forged":
                     forged.append(hashlib.sha256(data).hexdigest()[:16])
     finally:
-        close_session(session, subs)
-        report = {"run_id": args.run_id, "scenario": scenario.name, "seed": args.seed, "impostor": args.impostor,
-                  "ticks": [first, last], "sent": dict(sorted(sent.items())), "total": sum(sent.values()),
-                  "forged": forged}
+        for token in held:
+            token.undeclare()
+        for session in {id(s): s for s in sessions.values()}.values():
+            close_session(session, subs)
+            subs = []
+        with heard_lock:
+            report = {"run_id": args.run_id, "scenario": scenario.name, "seed": args.seed, "impostor": args.impostor,
+                      "ticks": [first, last], "sent": dict(sorted(sent.items())), "total": sum(sent.values()),
+                      "forged": forged, "heard": heard, "genuine_tokens": sorted(genuine)}
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(report, indent=1) + "\n")
         log(SERVICE, f"sent {report['total']} hostile messages over ticks {first}..{last}: {out}")
     return 0
+
+
+def toggle_tokens(sessions, tick: int, held: list, forged_list, genuine: dict, lock, sent: Counter) -> None:
+    """``--tokens``: on an even tick declare every forged token and a copy of every genuine one seen (each
+    through its identity's session), on an odd tick withdraw them all."""
+    if tick % 2:
+        for token in held:
+            token.undeclare()
+        sent["alive/withdrawn"] += len(held)
+        held.clear()
+        return
+    with lock:
+        copies = sorted(genuine.items())
+    for who, key in forged_list:
+        held.append(sessions[who].liveliness().declare_token(key))
+        sent["alive/forged"] += 1
+    for key, who in copies:
+        if who in sessions:
+            held.append(sessions[who].liveliness().declare_token(key))
+            sent["alive/copy"] += 1
 
 
 if __name__ == "__main__":
