@@ -12,11 +12,13 @@ SEED = 1
 START_DELAY_S = 10.0  # the world waits this long before tick 0, so the attack is on from the first ticks
 # fields that differ between any two runs, or that an attack changes by design
 ENGINE_ONLY = {"engine", "wall_s", "clock", "run_id", "manifest", "interrupted", "sim_s", "realtime_factor", "links", "ego_v2v",
-               "stale_controls", "rejected"}
+               "stale_controls", "rejected", "attacks_seen"}
 
 
-def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, seed: int = SEED):
-    """(results.json, ego.json, the hostile's report, the run folder) of one run under attack."""
+def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, seed: int = SEED, beside=None):
+    """(results.json, ego.json, the hostile's report, the run folder) of one run under attack. The hostile
+    attaches to the run folder: it logs in with the run's credentials (an insider). ``beside(out)``: started
+    at the same time, e.g. a stranger without credentials."""
     out = folder / tag
     path = fast_scenario("t_junction", folder)
     run = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--ego-mode", mode, "--seed",
@@ -30,6 +32,8 @@ def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, s
             assert run.poll() is None and time.monotonic() < deadline, run.communicate()
             time.sleep(0.05)
         time.sleep(0.05)  # written whole by now
+        if beside is not None:
+            beside(out)
         hostile = subprocess.Popen([PY, "-m", "cpod_common.hostile", "--attach", str(out), "--out",
                                     str(out / "hostile.json"), *hostile_args], cwd=ROOT, env=env(),
                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
