@@ -1,6 +1,6 @@
 # The T-junction in real time, one container per service, around a Zenoh router.
 #
-#   docker compose run --rm keygen                    # once: fresh V2V map keys in ./deploy/v2v-keys
+#   docker compose run --rm keygen                    # once: fresh keys (maps, link requests, tokens) in ./deploy/v2v-keys
 #   docker compose up --build --exit-code-from world  # the run; returns with the world's exit code
 #   docker compose down                               # remove the stopped containers and the network
 #
@@ -60,7 +60,7 @@ services:
       start_period: 1s
     restart: "no"
 
-  # `docker compose run --rm keygen`: an Ed25519 key pair per connected vehicle, into ./deploy/v2v-keys
+  # `docker compose run --rm keygen`: an Ed25519 key pair per service and vehicle, into ./deploy/v2v-keys
   keygen:
     image: cpod:local
     build: .
