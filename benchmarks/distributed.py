@@ -41,7 +41,8 @@ def run(scenario_arg: str, mode: str, seed: int, out: Path, latency: bool = Fals
     scenario = scenarios.load(scenario_arg)
     extra = {"ego": ["--latency-probe"], "iov-iov": ["--latency-probe"]} if latency else None
     specs = local_services(scenario, scenario_arg=scenario_arg, run_id=f"bench-{out.name}-{time.time_ns() % 10**9}",
-                           seed=seed, mode=mode, clock="lockstep", out=out, tick_timeout_s=5.0, extra=extra)
+                           seed=seed, mode=mode, clock="lockstep", out=out, tick_timeout_s=5.0, extra=extra,
+                           latency_probe=latency)  # the ACL of the run lets the raw probe key through
     next(s for s in specs if s.name == "world").argv.append("--quiet")
     launcher = Launcher(specs, out / "logs")
     wall = time.perf_counter()
