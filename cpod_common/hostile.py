@@ -8,9 +8,10 @@
 of the run folder: it stands for an insider who has stolen every password of the run, and opens one client
 session per identity (world, bridge, every vehicle), putting each message through the session of the user
 whom the run's access-control list lets put on that key. Without ``--attach`` it is one session (the flags'
-``--user``, if any). It holds no genuine token, and subscribes only to ``world/tick`` (its pace) and
-``v2v/tx/*`` (genuine signed maps to replay later), both as the bridge. From world tick ``--start-tick`` on,
-for every tick it puts one message on each target key, of a kind taken in turn from the corpus:
+``--user``, if any). It holds no genuine token, and subscribes only to ``world/tick`` (its pace),
+``v2v/tx/*`` and ``v2v/request/*`` (genuine signed maps and requests to replay later), all as the bridge.
+From world tick ``--start-tick`` on, for every tick it puts one message on each target key, of a kind taken
+in turn from the corpus:
 
 ``truncated`` (a valid message cut short), ``random_bytes``, ``wrong_type`` (a field of the wrong type),
 ``nan_inf``, ``huge_array`` (600 entries, over the 512 allowed), ``unknown_schema`` (``v`` not 1), ``wrong_kind``
@@ -21,7 +22,8 @@ and once every 25 ticks one ``too_large`` payload (over 1 MiB) on one key in tur
 
 Target keys: every vehicle's sensors and control (and, on one session, the control key of a vehicle that does
 not exist: no user of a closed run may put there), the ego's decision, the tx key of every connected vehicle,
-the rx key of every link, stats, tick and truth.
+the rx key of every link, every vehicle's link request key (a request signed by an impostor, or a genuine one
+replayed), stats, tick and truth.
 
 ``--impostor``: only ``forged`` maps, on ``v2v/rx/<ego>/<src>`` and ``v2v/tx/<src>`` of every connected
 ``src``: the newest genuine map of the source with its positions moved 5 m, the next seq and time, signed by
@@ -58,7 +60,7 @@ import numpy as np
 from . import roster, scenarios, signing
 from .keys import Keys
 from .liveliness import token_key
-from .messages import (MAX_PAYLOAD, Control, Decision, GroundTruth, LinkStats, MessageError, ObjectState,
+from .messages import (MAX_PAYLOAD, Control, Decision, GroundTruth, LinkRequest, LinkStats, MessageError, ObjectState,
                        OwnState, PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth, decode_as,
                        encode)
 from .transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
@@ -91,12 +93,14 @@ class Corpus:
         self.dt = scenario.sim.dt
         self.key, self.run_id = impostor_key, run_id
         self.captured: dict[str, dict[int, bytes]] = {src: {} for src in self.connected}  # src -> seq -> envelope
+        self.requests: dict[str, dict[int, bytes]] = {v: {} for v in self.ids}  # genuine link requests, by seq
         # target keys: (key expression, key kind, message type, the vehicle of the key or None)
         t = [(self.keys.sensors(v), "sensors", SensorFrame, v) for v in self.ids]
         t += [(self.keys.control(v), "control", Control, v) for v in self.ids + (["mallory"] if nobody else [])]
         t += [(self.keys.decision(self.ego), "decision", Decision, self.ego)]
         t += [(self.keys.v2v_tx(s), "tx", SignedMapT, s) for s in self.connected]
         t += [(self.keys.v2v_rx(d, s), "rx", SignedMapT, s) for s in self.connected for d in self.ids if d != s]
+        t += [(self.keys.v2v_request(v), "request", SignedRequestT, v) for v in self.ids]
         t += [(self.keys.v2v_stats(), "stats", LinkStats, None), (self.keys.tick(), "tick", Tick, None),
               (self.keys.truth(), "truth", GroundTruth, None)]
         self.targets = t
@@ -134,18 +138,20 @@ class Corpus:
             return GroundTruth(tick, t, vs, ())
         if typ is SignedMapT:
             return self.smap(who, tick, rng)
+        if typ is SignedRequestT:  # every connected source it may ask for, from the next tick on
+            return LinkRequest(who, tick + 1, t, tick + 1, tuple(v for v in self.connected if v != who))
         raise AssertionError(typ)
 
     def encoded(self, typ, vid, tick, rng, sender=None, signed=True) -> bytes:
         msg = self.valid(typ, vid, tick, rng, sender)
-        if typ is SignedMapT and signed:
+        if typ in SIGNED and signed:
             return self.seal(msg)
         return encode(msg)
 
     # ------------------------------------------------------------------ the corpus
     def kinds(self, typ) -> tuple[str, ...]:
         semantic = tuple(k for k in SEMANTIC if not (k == "wrong_sender" and typ in (Tick, GroundTruth)))
-        return GENERIC + semantic + (MAP_ONLY if typ is SignedMapT else ())
+        return GENERIC + semantic + (MAP_ONLY if typ in SIGNED else ())
 
     def message(self, kind: str, typ, vid, cur: int, rng) -> bytes | None:
         """One message of ``kind`` for a key of ``typ``; None when there is nothing to send (no old map yet)."""
@@ -155,8 +161,8 @@ class Corpus:
         if kind == "random_bytes":
             return rng.bytes(int(rng.integers(1, 257)))
         if kind == "wrong_kind":
-            if typ is SignedMapT:
-                return encode(self.valid(typ, vid, cur + 1, rng))  # an unsigned map
+            if typ in SIGNED:
+                return encode(self.valid(typ, vid, cur + 1, rng))  # an unsigned map or request
             other = Tick if typ is not Tick else Control
             return encode(self.valid(other, vid, cur, rng))
         if kind in ("wrong_type", "nan_inf", "huge_array", "unknown_schema"):
@@ -183,6 +189,9 @@ class Corpus:
         if kind == "old_tick":
             if cur < BACK:
                 return None
+            if typ is SignedRequestT:  # a genuine request of the vehicle, replayed
+                old = self.requests.get(vid, {})
+                return old[min(old)] if old else None
             if typ is SignedMapT:
                 old = self.captured.get(vid, {})
                 seqs = [s for s in old if s <= cur - BACK]
@@ -192,6 +201,8 @@ class Corpus:
                 return encode(LinkStats(src, str(rng.choice([v for v in self.ids if v != src])), cur - BACK, 10**9,
                                         10**6, 10**5, 0))
             return self.encoded(typ, vid, cur - BACK, rng)
+        if kind == "forged" and typ is SignedRequestT:
+            return self.forged_request(vid, cur, rng)
         if kind == "forged":
             return self.forged(vid, cur, rng)
         raise AssertionError(kind)
@@ -211,12 +222,21 @@ class Corpus:
             m = self.smap(src, cur + 1, rng)
         return self.seal(m)
 
-    def seal(self, m: SensingMap) -> bytes:
-        """``m`` in an envelope signed by the impostor's key (which is nobody's in the key directory)."""
+    def forged_request(self, vid: str, cur: int, rng) -> bytes:
+        """A request of ``vid`` for every connected source, the seq after its newest genuine one, signed by the
+        impostor's key: if it were taken, the bridge would open (and meter) links nobody asked for."""
+        got = self.requests.get(vid, {})
+        seq = max(got) + 1 if got else cur + 1
+        req = LinkRequest(vid, seq, (cur + 1) * self.dt, cur + 1, tuple(v for v in self.connected if v != vid))
+        return self.seal(req)
+
+    def seal(self, m) -> bytes:
+        """``m`` (a map or a link request) in an envelope signed by the impostor's key (which is nobody's in the
+        key directory)."""
         return signing.Signer(self.key, self.run_id, m.sender).seal(m)
 
     def wire(self, typ, vid, cur, rng) -> dict:
-        if typ is SignedMapT:
+        if typ in SIGNED:
             return dict(msgpack.unpackb(self.encoded(typ, vid, cur + 1, rng), raw=False))
         return dict(msgpack.unpackb(encode(self.valid(typ, vid, cur, rng)), raw=False))
 
@@ -275,6 +295,13 @@ class Corpus:
 
 class SignedMapT:
     """Marker: the signed SensingMap envelope of the tx and rx keys."""
+
+
+class SignedRequestT:
+    """Marker: the signed LinkRequest envelope of the request keys."""
+
+
+SIGNED = (SignedMapT, SignedRequestT)
 
 
 def owner_of(kk: str, vid: str | None, ego: str) -> str | None:
@@ -392,7 +419,8 @@ def main(argv=None) -> int:
     vid_of = {t[0]: t[3] for t in corpus.targets}
     bridge = sessions[roster.BRIDGE]  # may subscribe to both
     subs = [bridge.declare_subscriber(keys.tick(), inbox.handler("tick")),
-            bridge.declare_subscriber(keys.v2v_tx_all(), inbox.handler("tx"))]
+            bridge.declare_subscriber(keys.v2v_tx_all(), inbox.handler("tx")),
+            bridge.declare_subscriber(keys.v2v_request_all(), inbox.handler("request"))]
     heard: dict[str, list] = {}
     heard_lock = threading.Lock()
     if args.listen_rx:
@@ -427,6 +455,7 @@ def main(argv=None) -> int:
                         genuine.setdefault(key, vid)
 
         subs.append(sessions[roster.WORLD].liveliness().declare_subscriber(keys.alive_all(), seen, history=True))
+    own_requests: set[bytes] = set()  # what it put on request keys, which its own subscriber sees too
     held: list = []  # the tokens declared now (withdrawn on the next odd tick)
     sent: Counter = Counter()
     forged: list[str] = []
@@ -447,6 +476,14 @@ def main(argv=None) -> int:
                         corpus.captured[src][env.seq] = data
                         for s in [s for s in corpus.captured[src] if s < env.seq - 4 * BACK]:
                             del corpus.captured[src][s]
+                    continue
+                if kind == "request":
+                    data = payload(sample)
+                    dst = keys.parse_v2v_request(sample.key_expr)
+                    env = signing.open_envelope(data, signing.REQUEST_KIND)
+                    if (dst in corpus.requests and env.sender == dst and data not in own_requests
+                            and len(corpus.requests[dst]) < 64):  # genuine ones only, not its own coming back
+                        corpus.requests[dst].setdefault(env.seq, data)
                     continue
                 tick = decode_as(payload(sample), Tick)
             except (MessageError, ValueError):
@@ -471,6 +508,8 @@ def main(argv=None) -> int:
                     continue
                 pub(key, who).put(data)
                 sent[f"{kk}/{ck}"] += 1
+                if kk == "request":
+                    own_requests.add(data)
                 if ck == "forged":
                     forged.append(hashlib.sha256(data).hexdigest()[:16])
     finally:

@@ -44,6 +44,12 @@ def test_every_service_counts_what_it_rejected_by_kind(hostile):
             by_key[kind.split("/")[0]] += n
     for key in {k.split("/")[0] for k in sent["sent"]}:
         assert by_key[key] > 0, key
+    # a link request signed by an impostor or replayed opens no link (the run equals the clean one): counted
+    assert rej["v2v_bridge"].get("request/bad_signature", 0) > 0 and rej["v2v_bridge"].get("request/replay", 0) > 0
+    seen = res["attacks_seen"]
+    assert seen["forged_link_request"] == rej["v2v_bridge"]["request/bad_signature"] + rej["v2v_bridge"].get(
+        "request/unknown_key", 0)
+    assert seen["forged_map"] > 0 and seen["forged_token"] == seen["unauthorised_subscription"] == 0
     # a vehicle's sensors key has one subscriber: all it got was rejected, nearly all that was sent got there
     sensors_sent = sum(n for k, n in sent["sent"].items() if k.startswith("sensors/"))
     assert 0.9 * sensors_sent <= by_key["sensors"] <= sensors_sent
