@@ -158,6 +158,12 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
     return 0
 
 
+def failed_results(scenario, mode: str, seed: int, run_id: str, reason: str) -> dict:
+    """``results.json`` of a distributed run whose world wrote none: who ran, and the launcher's reason."""
+    return {"scenario": scenario.name, "mode": mode, "seed": seed, "run_id": run_id, "engine": "distributed",
+            "partial": True, "ticks_done": None, "end_reason": "failed", "error": reason}
+
+
 def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
     specs = local_services(scenario, scenario_arg=str(args.scenario), run_id=run_id, seed=args.seed, mode=mode,
                            clock=args.clock, out=out, tick_timeout_s=args.tick_timeout_s,
@@ -181,7 +187,11 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
             res = json.loads(results.read_text())
         except (OSError, ValueError):
             res = None
-        if res is not None and res.get("partial"):
+        if res is None:  # the world wrote none (it was killed, or never started): say why in one anyway
+            res = failed_results(scenario, mode, args.seed, run_id, reason)
+            results.write_text(json.dumps(res, indent=2) + "\n")
+            print(f"results (the run failed, no metrics): {results}", flush=True)
+        elif res.get("partial"):
             print(f"partial results: {res['ticks_done']} ticks done ({res.get('end_reason')}): {results}", flush=True)
         if not args.no_recording and any((out / f"{s}.rrd").is_file() for s in RECORDED_SERVICES):
             ok, line = recording_outcome(out)

@@ -35,6 +35,7 @@ from .messages import Control, Decision
 from .transport import EXIT_STARTUP  # the world's exit code when the run could not start
 
 GRACE_S = 5.0  # after SIGTERM, how long a child may take before SIGKILL [s]
+FAILED_START_GRACE_S = 0.5  # the same when the start failed: nothing ran, nothing to save [s]
 AFTER_WORLD_S = 10.0  # after the world exits, how long the others may take to notice the end [s]
 ROUTER_READY_S = 15.0  # how long the run's router may take to listen before the run fails [s]
 
@@ -307,14 +308,19 @@ class Launcher:
                     return 128 + self.signalled, f"stopped by signal {signal.Signals(self.signalled).name}"
                 code = world.poll()
                 if code is not None:
-                    # a run that could not start has nothing for the others to finish: they go at once
-                    others_deadline = time.monotonic() + (0.0 if code == EXIT_STARTUP else AFTER_WORLD_S)
+                    # a run that could not start, or whose world was killed, has nothing for the others to
+                    # finish: they go at once
+                    unstarted = code == EXIT_STARTUP or code < 0
+                    others_deadline = time.monotonic() + (0.0 if unstarted else AFTER_WORLD_S)
                     while (any(p.poll() is None for n, p in self.procs.items() if n != "router")
                            and time.monotonic() < others_deadline):
                         if self.signalled is not None:
                             break
                         time.sleep(0.02)
-                    self.stop()
+                    # a start that failed has nothing of the others' to keep (nothing ran): no grace period
+                    self.stop(grace_s=FAILED_START_GRACE_S if code == EXIT_STARTUP else GRACE_S)
+                    if code < 0:
+                        return 1, f"world was killed by {signal.Signals(-code).name}: {self.log_tail('world')}"
                     if code != 0:
                         return code, f"world exited with {code}: {self.log_tail('world')}"
                     bad = {n: p.returncode for n, p in self.procs.items() if p.returncode not in (0, None)}
@@ -343,18 +349,18 @@ class Launcher:
             for s, h in old.items():
                 signal.signal(s, h)
 
-    def stop(self) -> None:
-        """SIGTERM every child still running, then SIGKILL after the grace period; reap them all.
+    def stop(self, grace_s: float = GRACE_S) -> None:
+        """SIGTERM every child still running, then SIGKILL after ``grace_s``; reap them all.
 
         The world goes first and alone (up to the grace period): it writes the partial results while the others
         are still there, so it does not take their going for faults. The router goes last: the others close
         their sessions through it."""
         world, router = self.procs.get("world"), self.procs.get("router")
         if world is not None:
-            self._terminate([world], time.monotonic() + GRACE_S)
-        self._terminate([p for p in self.procs.values() if p not in (world, router)], time.monotonic() + GRACE_S)
+            self._terminate([world], time.monotonic() + grace_s)
+        self._terminate([p for p in self.procs.values() if p not in (world, router)], time.monotonic() + grace_s)
         if router is not None:
-            self._terminate([router], time.monotonic() + GRACE_S)
+            self._terminate([router], time.monotonic() + grace_s)
         for p in self.procs.values():
             if p.stdin is not None:
                 try:

@@ -4,7 +4,8 @@
 - an insider (every password of the run folder) that forges and copies liveliness tokens and listens on the
   ego's rx keys changes nothing: the run equals the clean run, the bridge meters only what the ego asked for
   (its signed link requests), so its byte count equals the ego's, and ``attacks_seen`` counts the attacks;
-- a vehicle killed before tick 0 fails the start at once: exit 3 within 5 s, and a results.json that says why.
+- a vehicle killed before tick 0 fails the start at once: exit 3 within 5 s, and a results.json that says why
+  (the world killed: exit 1, and the launcher's results.json says so).
 
 The stranger is ``python -m tests.services.test_closed_run stranger RUN_FOLDER`` (no Zenoh session opens in
 the pytest process).
@@ -89,8 +90,9 @@ def test_the_attacks_are_counted_in_results(insider):
 
 
 # ------------------------------------------------------------------------------------------ killed before tick 0
-@pytest.mark.parametrize("when", ["at once", "once every service is up"])
-def test_a_vehicle_killed_before_tick_0_fails_the_start_at_once(tmp_path, when):
+@pytest.mark.parametrize("victim, when", [("iov-iov", "at once"), ("iov-iov", "once every service is up"),
+                                          ("world", "once every service is up")])
+def test_a_service_killed_before_tick_0_fails_the_start_at_once(tmp_path, victim, when):
     out = tmp_path / "run"
     path = fast_scenario("t_junction", tmp_path)
     proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--ego-mode", "driver",
@@ -105,11 +107,11 @@ def test_a_vehicle_killed_before_tick_0_fails_the_start_at_once(tmp_path, when):
             names = dict(line.split() for line in pids.read_text().splitlines()) if pids.is_file() else {}
             if when == "at once" and "iov-iov" in names:
                 time.sleep(1.0)  # about a second after the start: before its token (Python is still importing)
-                pid = int(names["iov-iov"])
+                pid = int(names[victim])
                 break
             world_log = out / "logs" / "world.log"
             if when != "at once" and world_log.is_file() and "every service of the run is up" in world_log.read_text():
-                pid = int(names["iov-iov"])
+                pid = int(names[victim])
                 break
             time.sleep(0.05)
         assert pid is not None, f"the run did not get there: {proc.poll()}"
@@ -121,10 +123,15 @@ def test_a_vehicle_killed_before_tick_0_fails_the_start_at_once(tmp_path, when):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    print(f"killed {when}: cpod run exited {proc.returncode} {took:.2f} s after the kill")
-    assert proc.returncode == 3, stderr
+    print(f"{victim} killed {when}: cpod run exited {proc.returncode} {took:.2f} s after the kill")
     assert took < 5.0, (took, stderr)
     res = json.loads((out / "results.json").read_text())
+    if victim == "world":  # no world to write the results: the launcher writes them, with its reason
+        assert proc.returncode == 1, stderr
+        assert res["end_reason"] == "failed" and res["error"].startswith("world was killed by SIGKILL"), res
+        assert "world was killed by SIGKILL" in stderr
+        return
+    assert proc.returncode == 3, stderr
     assert res["end_reason"] == "start_failed" and res["ticks_done"] == 0
     assert res["error"].startswith("the run cannot start: ") and "iov" in res["error"], res["error"]
     assert "iov" in stderr and "cannot start" in stderr
