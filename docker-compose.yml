@@ -8,8 +8,8 @@
 # (the router too) when the world exits: the world is the last service of a run to end (the others stay
 # until its liveliness token goes), so nothing is cut short.
 #
-# Every service runs the same command as `cpod run` starts locally; only the transport differs (a client of
-# the router instead of peers). The ego's decision mode follows CPOD_EGO_MODE (default: cpod).
+# Every service runs the same command as `cpod run` starts locally; only the router differs (this one, with
+# the deployment's passwords, instead of a router of each run's own). The ego's decision mode follows CPOD_EGO_MODE (default: cpod).
 # One image, built once (by the world's build section) and used by every cpod service.
 #
 # The router logs every service in with its own Zenoh user and password and lets each one use only the keys

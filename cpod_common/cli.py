@@ -8,7 +8,8 @@
     cpod router                          a Zenoh router on tcp/127.0.0.1:7447, for services started by hand
 
 ``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
-peer to peer over Zenoh on loopback, waits for the run to end and prints its summary. ``--in-process`` runs
+each a client of a Zenoh router of the run's own on loopback (per-run passwords and access control:
+cpod_common.launcher), waits for the run to end and prints its summary. ``--in-process`` runs
 the same agents in the in-process lockstep :class:`~cpod_common.simulation.Simulation` instead (the
 reference the distributed lockstep run must match exactly).
 """
