@@ -60,6 +60,46 @@ VEHICLE_SERVICES = ("ego", "iov")
 AFTER_RUN_S = 30.0  # after the run, the bridge waits at most this long for the world to go [s]
 
 
+class LinkRequests:
+    """The receivers' signed link requests: which links each one asks for, from which tick on.
+
+    ``take(dst, data, tick)`` checks a request put on ``v2v/request/<dst>`` (``gate``: its envelope, sender and
+    signature) and that it is newer than the last one taken from dst (else ``replay``), asks only for
+    connected ``sources`` other than dst (``invalid``) and is for a tick at most two past ``tick``, the newest
+    the bridge knows (``wrong_tick``); it returns ``(None, "")`` or ``(reason, detail)``. ``due(k)``: the links
+    ``(src, dst)`` asked for at tick k, per receiver by its newest request whose tick is k or before."""
+
+    AHEAD = 2  # ticks: a request made while acting on tick k is for k + 1, and may arrive before Tick k + 1
+
+    def __init__(self, gate: signing.EnvelopeGate, sources):
+        self.gate, self.sources = gate, frozenset(sources)
+        self.pending: dict[str, list[tuple[int, frozenset]]] = {}  # per receiver: (from tick, sources), by seq
+        self.seq: dict[str, int] = {}  # per receiver, the newest request seq taken
+
+    def take(self, dst: str, data, tick: int) -> tuple[str | None, str]:
+        req, reason, detail = self.gate.check(dst, data)
+        if req is None:
+            return reason, detail
+        if req.seq <= self.seq.get(dst, -1):
+            return "replay", f"{dst} link request seq {req.seq} after {self.seq[dst]}"
+        if not set(req.sources) <= self.sources:
+            return "invalid", f"{dst} asks for maps of {', '.join(req.sources)}, not all connected vehicles"
+        if req.tick > tick + self.AHEAD:
+            return "wrong_tick", f"{dst} link request for tick {req.tick} at tick {tick}"
+        self.seq[dst] = req.seq
+        self.pending.setdefault(dst, []).append((req.tick, frozenset(req.sources)))
+        return None, ""
+
+    def due(self, k: int) -> set[tuple[str, str]]:
+        out = set()
+        for dst, reqs in self.pending.items():
+            due = [r for r in reqs if r[0] <= k]
+            if due:
+                self.pending[dst] = [due[-1]] + [r for r in reqs if r[0] > k]
+                out |= {(src, dst) for src in due[-1][1]}
+        return out
+
+
 class Bridge:
     def __init__(self, args, session, scenario, rec=None, keyring: signing.KeyRing | None = None):
         self.args, self.session, self.scenario = args, session, scenario
@@ -94,10 +134,9 @@ class Bridge:
         # delivered nor metered; a link opens only on its receiver's signed request
         keyring = keyring if keyring is not None else signing.keyring_for(args, scenario, BRIDGE_ID)
         self.gate = signing.MapGate(keyring, args.run_id, senders=self.sources)
-        self.request_gate = signing.EnvelopeGate(keyring, args.run_id, signing.REQUEST_KIND, senders=self.ids)
+        self.link_requests = LinkRequests(
+            signing.EnvelopeGate(keyring, args.run_id, signing.REQUEST_KIND, senders=self.ids), self.sources)
         self.roster = roster_of(keys, scenario, keyring)
-        self.requests: dict[str, list[tuple[int, frozenset]]] = {}  # per receiver: (from tick, sources), by seq
-        self.request_seq: dict[str, int] = {}  # per receiver, the newest request seq taken
         self.unrequested: set[tuple[str, str]] = set()  # links matched at the last settle that nobody asked for
         # wiring
         self.stats_pub = session.declare_publisher(keys.v2v_stats())
@@ -161,32 +200,10 @@ class Bridge:
             up[2] += 1
 
     def on_request(self, dst: str, data: bytes) -> None:
-        """A LinkRequest on ``v2v/request/<dst>``: signed by dst, newer than the last one taken, for connected
-        sources, not too far ahead. One made for a tick already settled holds from the next settle."""
-        req, reason, detail = self.request_gate.check(dst, data)
-        if req is None:
+        """A LinkRequest on ``v2v/request/<dst>`` (:class:`LinkRequests`); a bad one is counted, nothing else."""
+        reason, detail = self.link_requests.take(dst, data, max(self.world_tick, self.settled))
+        if reason is not None:
             self.rejected.add("request", reason, detail)
-        elif req.seq <= self.request_seq.get(dst, -1):
-            self.rejected.add("request", "replay", f"{dst} link request seq {req.seq} after {self.request_seq[dst]}")
-        elif not set(req.sources) <= set(self.sources):
-            self.rejected.add("request", "invalid", f"{dst} asks for maps of {', '.join(req.sources)}, not all "
-                                                    f"connected vehicles")
-        elif req.tick > max(self.world_tick, self.settled) + 2:
-            self.rejected.add("request", "wrong_tick", f"{dst} link request for tick {req.tick} at world tick "
-                                                       f"{self.world_tick}")
-        else:
-            self.request_seq[dst] = req.seq
-            self.requests.setdefault(dst, []).append((req.tick, frozenset(req.sources)))
-
-    def requested(self, k: int) -> set[tuple[str, str]]:
-        """The links (src, dst) that their receivers ask for at tick k: per receiver its newest request due."""
-        out = set()
-        for dst, reqs in self.requests.items():
-            due = [r for r in reqs if r[0] <= k]
-            if due:
-                self.requests[dst] = [due[-1]] + [r for r in reqs if r[0] > k]
-                out |= {(src, dst) for src in due[-1][1]}
-        return out
 
     def on_truth(self, gt: GroundTruth) -> None:
         # the world puts a tick's truth right after its Tick (one session, in order)
@@ -234,7 +251,7 @@ class Bridge:
     def settle(self, k: int) -> None:
         """Fix the link state for tick k from the requests due and the rx matching status; report per source."""
         matched = {link for link, pub in self.rx_pubs.items() if pub.matching_status.matching}
-        wanted = self.requested(k)
+        wanted = self.link_requests.due(k)
         for src, dst in sorted(matched - wanted - self.unrequested):  # a listener nobody asked for: nothing for it
             self.rejected.add("subscription", "unrequested", f"a subscriber on v2v/rx/{dst}/{src}, which {dst} has "
                                                              f"not asked for (no signed link request)")
