@@ -29,7 +29,7 @@ from .keys import validate_run_id
 from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
                        recording_outcome)
 from .out_folder import OutFolderError, writable_folder
-from .transport import nonneg_int_arg, pos_float_arg
+from .transport import EXIT_STARTUP, nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
 from .versions import version_line
@@ -159,10 +159,12 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
     return 0
 
 
-def failed_results(scenario, mode: str, seed: int, run_id: str, reason: str) -> dict:
-    """``results.json`` of a distributed run whose world wrote none: who ran, and the launcher's reason."""
+def failed_results(scenario, mode: str, seed: int, run_id: str, reason: str, started: bool = True) -> dict:
+    """``results.json`` of a distributed run whose world wrote none: who ran, and the launcher's reason
+    (``started``: False when the start failed: no tick was done)."""
     return {"scenario": scenario.name, "mode": mode, "seed": seed, "run_id": run_id, "engine": "distributed",
-            "partial": True, "ticks_done": None, "end_reason": "failed", "error": reason}
+            "partial": True, "ticks_done": None if started else 0,
+            "end_reason": "failed" if started else "start_failed", "error": reason}
 
 
 def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
@@ -188,8 +190,8 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
             res = json.loads(results.read_text())
         except (OSError, ValueError):
             res = None
-        if res is None:  # the world wrote none (it was killed, or never started): say why in one anyway
-            res = failed_results(scenario, mode, args.seed, run_id, reason)
+        if res is None:  # the world wrote none (it was killed, or the start failed first): say why in one anyway
+            res = failed_results(scenario, mode, args.seed, run_id, reason, started=code != EXIT_STARTUP)
             results.write_text(json.dumps(res, indent=2) + "\n")
             print(f"results (the run failed, no metrics): {results}", flush=True)
         elif res.get("partial"):

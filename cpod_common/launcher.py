@@ -9,7 +9,9 @@ own process group; SIGINT or SIGTERM to the launcher sends SIGTERM to every chil
 there after a grace period, so no child outlives the run. A vehicle or the bridge killed by a signal mid-run
 does not stop the run: the world notices it through liveliness and decides (docs/faults.md); the launcher
 also tells the world (a line on its stdin, ``--supervised``), so a child killed before tick 0, even before
-its token was up, fails the start at once. A child that exits with an error of its own stops the run.
+its token was up, fails the start at once; and while the world has not logged :data:`WORLD_UP` yet (it is
+still starting), the launcher fails the start itself (exit 3, and ``results.json`` from cpod_common.cli). A
+child that exits with an error of its own stops the run.
 
 :class:`RunLog` builds ``results.json`` the same way for the world service and the in-process engine, so
 the two can be compared field by field.
@@ -36,6 +38,7 @@ from .transport import EXIT_STARTUP  # the world's exit code when the run could 
 
 GRACE_S = 5.0  # after SIGTERM, how long a child may take before SIGKILL [s]
 FAILED_START_GRACE_S = 0.5  # the same when the start failed: nothing ran, nothing to save [s]
+WORLD_UP = "every service of the run is up"  # the world's log line once it holds every token (before tick 0)
 AFTER_WORLD_S = 10.0  # after the world exits, how long the others may take to notice the end [s]
 ROUTER_READY_S = 15.0  # how long the run's router may take to listen before the run fails [s]
 
@@ -273,6 +276,13 @@ class Launcher:
             time.sleep(0.02)
         return False
 
+    def world_up(self) -> bool:
+        """Whether the world has logged :data:`WORLD_UP`: it holds every token, and decides from then on."""
+        try:
+            return WORLD_UP in (self.log_dir / "world.log").read_text(errors="replace")
+        except OSError:
+            return False
+
     def notify_world(self, line: str) -> None:
         """A notice on the world's stdin (``--supervised``); a world already gone does not need it."""
         world = self.procs.get("world")
@@ -335,6 +345,11 @@ class Launcher:
                     if p.returncode < 0 and name != "router":  # killed (a fault, docs/faults.md): the world decides
                         self.died[name] = p.returncode
                         how = f"killed by {signal.Signals(-p.returncode).name}"
+                        if not self.world_up():  # the run has not started and cannot: no need to wait for the
+                            # world's own start-up (seconds, under load) to be told so
+                            print(f"cpod run: {name} was {how} before tick 0", file=sys.stderr, flush=True)
+                            self.stop(grace_s=FAILED_START_GRACE_S)
+                            return EXIT_STARTUP, f"the run cannot start: {name} was {how} before tick 0"
                         self.notify_world(f"gone {name} was {how}")
                         print(f"cpod run: {name} was {how}; told the world (before tick 0 the start fails, later the "
                               f"run carries on without it)", file=sys.stderr, flush=True)
@@ -356,6 +371,9 @@ class Launcher:
         are still there, so it does not take their going for faults. The router goes last: the others close
         their sessions through it."""
         world, router = self.procs.get("world"), self.procs.get("router")
+        if grace_s < GRACE_S:  # a start that failed: every child at once, nothing to write first
+            self._terminate(list(self.procs.values()), time.monotonic() + grace_s)
+            world = router = None
         if world is not None:
             self._terminate([world], time.monotonic() + grace_s)
         self._terminate([p for p in self.procs.values() if p not in (world, router)], time.monotonic() + grace_s)

@@ -35,7 +35,7 @@ from pathlib import Path
 
 from cpod_common import run_console, scenarios, signing
 from cpod_common.keys import Keys
-from cpod_common.launcher import RunLog, finite_or_null
+from cpod_common.launcher import WORLD_UP, RunLog, finite_or_null
 from cpod_common.liveliness import roster_of, token_key
 from cpod_common.messages import Control, Decision, LinkStats, MessageError, RunManifest, Tick, decode_as, encode
 from cpod_common.metrics import RunRecorder
@@ -533,7 +533,7 @@ def main(argv=None) -> int:
             node.error = (f"after {startup.timeout_s:g} s these services are not up: {node.missing_text(missing)}; "
                           f"start each with --run-id {args.run_id} on {where}")
         if node.error is None:
-            log(SERVICE, f"every service of the run is up{f'; tick 0 in {delay:g} s' if delay > 0 else ''}")
+            log(SERVICE, f"{WORLD_UP}{f'; tick 0 in {delay:g} s' if delay > 0 else ''}")  # the launcher reads it
         if node.error is None and delay > 0:  # a service gone during the delay fails the start too
             node.wait_for(lambda: node.error is not None, monotonic() + delay)
             if node.stopping.is_set():
