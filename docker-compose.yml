@@ -1,6 +1,6 @@
 # The T-junction in real time, one container per service, around a Zenoh router.
 #
-#   docker compose run --rm keygen                    # once: fresh V2V map keys in ./deploy/v2v-keys
+#   docker compose run --rm keygen                    # once: fresh keys (maps, link requests, tokens) in ./deploy/v2v-keys
 #   docker compose up --build --exit-code-from world  # the run; returns with the world's exit code
 #   docker compose down                               # remove the stopped containers and the network
 #
@@ -8,8 +8,8 @@
 # (the router too) when the world exits: the world is the last service of a run to end (the others stay
 # until its liveliness token goes), so nothing is cut short.
 #
-# Every service runs the same command as `cpod run` starts locally; only the transport differs (a client of
-# the router instead of peers). The ego's decision mode follows CPOD_EGO_MODE (default: cpod).
+# Every service runs the same command as `cpod run` starts locally; only the router differs (this one, with
+# the deployment's passwords, instead of a router of each run's own). The ego's decision mode follows CPOD_EGO_MODE (default: cpod).
 # One image, built once (by the world's build section) and used by every cpod service.
 #
 # The router logs every service in with its own Zenoh user and password and lets each one use only the keys
@@ -60,7 +60,7 @@ services:
       start_period: 1s
     restart: "no"
 
-  # `docker compose run --rm keygen`: an Ed25519 key pair per connected vehicle, into ./deploy/v2v-keys
+  # `docker compose run --rm keygen`: an Ed25519 key pair per service and vehicle, into ./deploy/v2v-keys
   keygen:
     image: cpod:local
     build: .

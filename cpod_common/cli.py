@@ -8,7 +8,8 @@
     cpod router                          a Zenoh router on tcp/127.0.0.1:7447, for services started by hand
 
 ``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
-peer to peer over Zenoh on loopback, waits for the run to end and prints its summary. ``--in-process`` runs
+each a client of a Zenoh router of the run's own on loopback (per-run passwords and access control:
+cpod_common.launcher), waits for the run to end and prints its summary. ``--in-process`` runs
 the same agents in the in-process lockstep :class:`~cpod_common.simulation.Simulation` instead (the
 reference the distributed lockstep run must match exactly).
 """
@@ -28,7 +29,7 @@ from .keys import validate_run_id
 from .launcher import (RECORDED_SERVICES, Launcher, RunLog, finite_or_null, local_services,
                        recording_outcome)
 from .out_folder import OutFolderError, writable_folder
-from .transport import nonneg_int_arg, pos_float_arg
+from .transport import EXIT_STARTUP, nonneg_int_arg, pos_float_arg
 from .service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agents
 from .simulation import Simulation
 from .versions import version_line
@@ -73,34 +74,36 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_cli.add_subcommand(sub)  # cpod sweep
     sub.add_parser("router", add_help=False,  # its own flags: `cpod router --help` (main hands them over)
                    help="a Zenoh router, by default on tcp/127.0.0.1:7447 where every service connects")
-    keygen = sub.add_parser("keygen", help="an Ed25519 key pair per connected vehicle, for signed V2V maps")
+    keygen = sub.add_parser("keygen", help="an Ed25519 key pair per service and vehicle: signed maps, link "
+                                           "requests and liveliness tokens")
     keygen.add_argument("--scenario", default="t_junction", help="a scenario name or a TOML path")
-    keygen.add_argument("--out", type=Path, required=True, help="the key directory: <vehicle>.key and <vehicle>.pub")
+    keygen.add_argument("--out", type=Path, required=True, help="the key directory: <id>.key and <id>.pub")
     keygen.add_argument("--force", action="store_true", help="replace keys already there")
     keygen.set_defaults(handler=cmd_keygen)
     return parser
 
 
 def cmd_keygen(args) -> int:
-    """``cpod keygen``: fresh keys for every connected vehicle of the scenario (docs/security.md)."""
+    """``cpod keygen``: fresh keys for every identity of a run of the scenario (docs/security.md)."""
+    from .roster import RosterError, ids
     from .signing import KeyDirError, generate
 
     try:
         scenario = scenarios.load(args.scenario)
-    except scenarios.ScenarioError as e:
+        owners = ids(scenario)
+    except (scenarios.ScenarioError, RosterError) as e:
         print(f"cpod: error: --scenario: {e}", file=sys.stderr)
         return 2
-    connected = [v.id for v in scenario.vehicles if v.connected]
     try:
-        files = generate(connected, writable_folder(args.out), force=args.force)
+        files = generate(owners, writable_folder(args.out), force=args.force)
     except OutFolderError as e:
         print(f"cpod: error: {e}", file=sys.stderr)
         return 2
     except KeyDirError as e:
         print(f"cpod: error: --out: {e}", file=sys.stderr)
         return 2
-    print(f"{len(files) // 2} key pairs for {scenario.name} ({', '.join(connected)}) in {args.out}; give the "
-          f"services --key-dir {args.out} (or CPOD_KEY_DIR); a vehicle needs its own .key, every receiver the .pub")
+    print(f"{len(files) // 2} key pairs for {scenario.name} ({', '.join(owners)}) in {args.out}; give the "
+          f"services --key-dir {args.out} (or CPOD_KEY_DIR); each service needs its own .key and every .pub")
     return 0
 
 
@@ -156,6 +159,14 @@ def run_in_process(args, scenario, mode: str, out: Path) -> int:
     return 0
 
 
+def failed_results(scenario, mode: str, seed: int, run_id: str, reason: str, started: bool = True) -> dict:
+    """``results.json`` of a distributed run whose world wrote none: who ran, and the launcher's reason
+    (``started``: False when the start failed: no tick was done)."""
+    return {"scenario": scenario.name, "mode": mode, "seed": seed, "run_id": run_id, "engine": "distributed",
+            "partial": True, "ticks_done": None if started else 0,
+            "end_reason": "failed" if started else "start_failed", "error": reason}
+
+
 def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
     specs = local_services(scenario, scenario_arg=str(args.scenario), run_id=run_id, seed=args.seed, mode=mode,
                            clock=args.clock, out=out, tick_timeout_s=args.tick_timeout_s,
@@ -179,7 +190,11 @@ def run_distributed(args, scenario, mode: str, run_id: str, out: Path) -> int:
             res = json.loads(results.read_text())
         except (OSError, ValueError):
             res = None
-        if res is not None and res.get("partial"):
+        if res is None:  # the world wrote none (it was killed, or the start failed first): say why in one anyway
+            res = failed_results(scenario, mode, args.seed, run_id, reason, started=code != EXIT_STARTUP)
+            results.write_text(json.dumps(res, indent=2) + "\n")
+            print(f"results (the run failed, no metrics): {results}", flush=True)
+        elif res.get("partial"):
             print(f"partial results: {res['ticks_done']} ticks done ({res.get('end_reason')}): {results}", flush=True)
         if not args.no_recording and any((out / f"{s}.rrd").is_file() for s in RECORDED_SERVICES):
             ok, line = recording_outcome(out)
