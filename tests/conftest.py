@@ -1,13 +1,15 @@
 import pytest
 
 from cpod_common import cpod_kernels, scenarios
+from cpod_common.pomdp import tree_kernels
 
 
 @pytest.fixture(scope="session", autouse=True)
 def compiled_planner():
-    """Compile the planner's kernels (or load numba's cache) before any test starts a service process, so no
-    ego pays a first compile inside a run's start-up timeout."""
+    """Compile the planner's kernels and the solver's (or load numba's cache) before any test starts a service
+    process, so no ego pays a first compile inside a run's start-up timeout."""
     cpod_kernels.warm_up()
+    tree_kernels.warm_up()
 
 
 @pytest.fixture(scope="session")

@@ -6,10 +6,9 @@ NIPS 2013.  Structure and defaults follow the reference C++ implementation
 (github.com/AdaCompNUS/despot, ``src/solver/despot.cpp``):
 
 * K scenarios: a particle sampled from the belief plus its own stream of
-  uniforms, one per depth (``streams[k, depth]``);
-* a sparse belief tree of :class:`VNode` (belief) and :class:`QNode`
-  (action) nodes; every VNode keeps the int array of scenario ids that reach it
-  and their states;
+  uniforms, one per depth (``streams[depth, k]``);
+* a sparse belief tree of belief and action nodes (:mod:`.tree`); every belief
+  node keeps the scenario ids that reach it and their states;
 * trials descend by the action with the largest upper bound, then the
   observation child with the largest weighted excess uncertainty (WEU), and
   stop at depth D, at WEU <= 0 or when the node's gap is closed;
@@ -23,25 +22,31 @@ NIPS 2013.  Structure and defaults follow the reference C++ implementation
   action is chosen: the trial's first action and the returned action. The
   tree's bounds never include it.
 
-Speed matters because the plan improves with trials: a node is expanded by one
-batched ``model.step`` per action, the new children of all actions get their
-bounds from one concatenated batch (one ``upper_bound`` call and one batched
-rollout or ``lower_bound`` call), grouping uses array ops, and no Python loop
-runs over particles.
+Speed matters because the plan improves with trials. The tree lives in arrays
+and every walk over it (descent, backup, blockers, grouping of new children) is
+one compiled call (:mod:`.tree_kernels`); Python only calls the model: a node
+is expanded by one :meth:`~BatchPOMDP.step_mixed` call over all actions, and its
+new children get their bounds from one ``upper_bound`` call and one
+``lower_bound`` or rollout call, whatever their number.
 """
 
 from __future__ import annotations
 
 import time
-from itertools import accumulate
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import tree_kernels
 from .belief import ParticleBelief
 from .model import BatchPOMDP
+from .tree import BeliefTree, QNode, VNode, tree_signature, tree_size  # noqa: F401 (re-exported)
+
+__all__ = ["Despot", "DespotConfig", "QNode", "SearchResult", "VNode", "dense_keys", "tree_signature", "tree_size"]
 
 _NEG_INF = float("-inf")
+BUDGET_CLOCKS = ("wall", "trial_cpu")
+_ALL_ACTIONS = np.empty(0, dtype=np.int64)  # no root action groups: every action is a trial's candidate at the root
 
 
 @dataclass
@@ -53,7 +58,11 @@ class DespotConfig:
     xi: target gap ratio in WEU (JAIR 2017 Eq. 6).
     pruning_constant: lambda, regularisation charged per policy-tree node.
     discount: per-step discount; ``None`` uses ``model.discount``.
-    time_per_move: wall-clock budget per search in seconds (sampling included).
+    time_per_move: time budget per search in seconds, on ``budget_clock``.
+    budget_clock: ``"wall"``, wall time from the start of the search, sampling
+        and the root's bounds included (what a real-time planner needs); or
+        ``"trial_cpu"``, CPU time of the trial loop only, as the reference
+        counts its budget (``clock()`` around ``Trial`` and ``Backup``).
     max_trials: trial budget; when set it replaces the time budget and makes
         the search deterministic (same seed => same actions and trees).
     max_policy_sim_len: maximum rollout length of the default policy.
@@ -67,6 +76,7 @@ class DespotConfig:
     pruning_constant: float = 0.0
     discount: float | None = None
     time_per_move: float = 1.0
+    budget_clock: str = "wall"
     max_trials: int | None = None
     max_policy_sim_len: int = 90
     seed: int = 0
@@ -79,8 +89,10 @@ class SearchResult:
     action: chosen action; trials: completed trials; wall_time: seconds spent
     in :meth:`Despot.search`; root_lower / root_upper: root bounds (discounted
     value, reward units); root_value: value of the chosen action's lower bound
-    (or of the default move); vnodes / qnodes: tree size; extra: root bounds
-    before the first trial and the seconds spent in trials.
+    (or of the default move); vnodes / qnodes: tree size; cpu_time: CPU seconds
+    (``time.process_time``) spent in :meth:`Despot.search`; extra: root bounds
+    before the first trial, and the wall and CPU seconds spent in trials
+    (``trial_seconds``, ``trial_cpu_seconds``).
     """
 
     action: int
@@ -92,48 +104,7 @@ class SearchResult:
     vnodes: int
     qnodes: int
     extra: dict = field(default_factory=dict)
-
-
-class VNode:
-    """Belief node: the scenarios (``sid``) that share one action-observation history.
-
-    Bounds are absolute discounted values as seen from the root
-    (``sum_k w_k * discount**depth * V_k``), as in the reference.
-    """
-
-    __slots__ = (
-        "states", "sid", "depth", "weight", "parent", "obs", "children",
-        "lower", "upper", "util_upper", "default_value", "default_action",
-    )
-
-    def __init__(self, states, sid, depth, weight, parent, obs):
-        self.states = states  # (n, d) particle states at this node
-        self.sid = sid  # (n,) int64 scenario ids
-        self.depth = depth
-        self.weight = weight  # sum of scenario weights reaching this node
-        self.parent = parent  # QNode or None at the root
-        self.obs = obs  # observation key on the edge from the parent
-        self.children = None  # list of QNode indexed by action, once expanded
-        self.lower = 0.0
-        self.upper = 0.0
-        self.util_upper = 0.0  # upper bound without the lambda charge
-        self.default_value = 0.0  # lower bound of the default policy
-        self.default_action = 0
-
-
-class QNode:
-    """Action node below a :class:`VNode`; ``children`` maps obs key -> VNode (ascending keys)."""
-
-    __slots__ = ("parent", "action", "step_reward", "children", "lower", "upper", "util_upper")
-
-    def __init__(self, parent, action):
-        self.parent = parent
-        self.action = action
-        self.step_reward = 0.0  # discounted weighted reward minus lambda
-        self.children = {}
-        self.lower = 0.0
-        self.upper = 0.0
-        self.util_upper = 0.0
+    cpu_time: float = 0.0
 
 
 def dense_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,6 +134,18 @@ def dense_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uniq, inv.astype(np.int64, copy=False)
 
 
+
+_kernels_loaded = False
+
+
+def _load_kernels() -> None:
+    """Compile or load the tree's kernels once per process, before the first search is timed."""
+    global _kernels_loaded
+    if not _kernels_loaded:
+        tree_kernels.warm_up()
+        _kernels_loaded = True
+
+
 class Despot:
     """DESPOT planner for a :class:`BatchPOMDP`.
 
@@ -177,271 +160,181 @@ class Despot:
         c = self.config
         if c.num_scenarios < 1 or c.search_depth < 1:
             raise ValueError("num_scenarios and search_depth must be positive")
+        if c.budget_clock not in BUDGET_CLOCKS:
+            raise ValueError(f"budget_clock must be one of {BUDGET_CLOCKS}, not {c.budget_clock!r}")
+        _load_kernels()
         self.rng = np.random.default_rng(c.seed)
         self.gamma = float(c.discount if c.discount is not None else model.discount)
         self._disc = [self.gamma**d for d in range(c.search_depth + 2)]  # discount ** depth
-        self.root: VNode | None = None
+        self._tree: BeliefTree | None = None
         self._w = np.empty(0)
         self._streams = np.empty((0, 0))  # (D, K) uniforms
-        self._vnodes = 0
-        self._qnodes = 0
         self._decision_reward: np.ndarray | None = None  # per root action, see BatchPOMDP.decision_reward
-        self._root_groups: list[list[int]] | None = None  # see BatchPOMDP.root_action_groups
+        self._bonus = np.empty(0)  # the decision reward as the kernels take it: empty when there is none
+        self._root_groups: list[np.ndarray] | None = None  # see BatchPOMDP.root_action_groups
+        self._action_ids = np.arange(model.num_actions, dtype=np.int64)
+
+    @property
+    def root(self) -> VNode | None:
+        """The last search's root belief node (a view of its tree), or ``None`` before the first search."""
+        return None if self._tree is None else self._tree.vnode(0)
 
     # ------------------------------------------------------------------ search
     def search(self, belief: ParticleBelief) -> SearchResult:
         """Plan one action from ``belief``: sample K scenarios, build the tree, pick the action."""
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         states, weights = belief.sample(self.config.num_scenarios, self.rng)
-        return self._build(states, weights, start)
+        return self._build(states, weights, start, cpu_start)
 
     def search_particles(self, states: np.ndarray, weights: np.ndarray | None = None) -> SearchResult:
         """Plan from explicit scenario states ``(K, d)`` with weights ``(K,)`` (default uniform)."""
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         k = len(states)
         w = np.full(k, 1.0 / k) if weights is None else np.asarray(weights, dtype=np.float64)
-        return self._build(np.asarray(states), w / w.sum(), start)
+        return self._build(np.asarray(states), w / w.sum(), start, cpu_start)
 
-    def _build(self, states: np.ndarray, weights: np.ndarray, start: float) -> SearchResult:
+    def _build(self, states: np.ndarray, weights: np.ndarray, start: float, cpu_start: float) -> SearchResult:
         """BuildDESPOT (JAIR 2017 Alg. 1) under the configured budget."""
         c = self.config
         k = len(states)
         self._w = weights
         # one uniform per scenario per depth; stored depth-major so a depth is one contiguous row
         self._streams = self.rng.random((c.search_depth, k))
-        self._vnodes, self._qnodes = 1, 0
         bonus = self.model.decision_reward()
         self._decision_reward = None if bonus is None else np.asarray(bonus, dtype=np.float64)
+        self._bonus = np.empty(0) if bonus is None else np.ascontiguousarray(self._decision_reward)
         groups = self.model.root_action_groups()
-        self._root_groups = None if groups is None else [list(g) for g in groups]
-        root = VNode(states, np.arange(k, dtype=np.int64), 0, float(weights.sum()), None, None)
-        self._init_children([root], states, root.sid, [k], 0)
-        self.root = root
-        initial = (root.lower, root.upper)
+        self._root_groups = None if groups is None else [np.array(g, dtype=np.int64) for g in groups]
+        tree = self._tree
+        if tree is None or tree.states.shape[1:] != states.shape[1:] or tree.states.dtype != states.dtype:
+            tree = self._tree = BeliefTree(states.shape[1], states.dtype, self.model.num_actions)
+        tree.reset(states)
+        lower, upper, weight, action = self._bounds(tree.states[:k], tree.sid[:k], np.array([0, k]), 0)
+        tree_kernels.init_root(tree.VF, tree.VI, k, lower[0], upper[0], weight[0], action[0],
+                               float(c.pruning_constant), c.search_depth - 1)
+        initial = (float(tree.VF[0, tree_kernels.V_LOWER]), float(tree.VF[0, tree_kernels.V_UPPER]))
 
         trials = 0
-        trial_time = 0.0
+        trial_time = trial_cpu = 0.0
         while True:
             if c.max_trials is not None:
                 if trials >= c.max_trials:
                     break
-            else:
+            elif c.budget_clock == "wall":
                 elapsed = time.perf_counter() - start
                 # stop when the next trial is predicted to overrun (reference ConstructTree)
                 if trials and elapsed + trial_time / trials > c.time_per_move:
                     break
                 if elapsed >= c.time_per_move:
                     break
-            if root.upper - root.lower <= 1e-6:  # root gap closed
+            elif trials and trial_cpu * (trials + 1) / trials >= c.time_per_move:  # the reference's own rule
                 break
-            t0 = time.perf_counter()
-            self._backup(self._trial(root, trials))  # Alg. 1, lines 3-6
+            if tree.VF[0, tree_kernels.V_UPPER] - tree.VF[0, tree_kernels.V_LOWER] <= 1e-6:  # root gap closed
+                break
+            t0, p0 = time.perf_counter(), time.process_time()
+            self._trial(trials)  # Alg. 1, lines 3-6
             trial_time += time.perf_counter() - t0
+            trial_cpu += time.process_time() - p0
             trials += 1
 
+        root = self.root
         action, value = self.optimal_action(root, self._decision_reward)
         return SearchResult(
             action=action, trials=trials, wall_time=time.perf_counter() - start,
             root_lower=root.lower, root_upper=root.upper, root_value=value,
-            vnodes=self._vnodes, qnodes=self._qnodes,
-            extra={"initial_lower": initial[0], "initial_upper": initial[1], "trial_seconds": trial_time},
+            vnodes=tree.num_vnodes, qnodes=tree.num_qnodes,
+            extra={"initial_lower": initial[0], "initial_upper": initial[1], "trial_seconds": trial_time,
+                   "trial_cpu_seconds": trial_cpu},
+            cpu_time=time.process_time() - cpu_start,
         )
 
     # ------------------------------------------------------------------ trials
-    def _trial(self, root: VNode, number: int = 0) -> VNode:
-        """Explore one path (JAIR 2017 Alg. 1, procedure EXPLORE); returns the last node. With the model's
-        root action groups, trial ``number`` starts in group ``number % len(groups)``."""
-        depth_limit = self.config.search_depth
-        xi = self.config.xi
-        regularised = self.config.pruning_constant > 0
-        cur = root
+    def _trial(self, number: int = 0) -> None:
+        """Explore one path from the root (JAIR 2017 Alg. 1, EXPLORE), expanding leaves on the way, and back it up.
+        With the model's root action groups, trial ``number`` starts in group ``number % len(groups)``."""
+        c = self.config
+        num_actions = self.model.num_actions
+        lam = float(c.pruning_constant)
+        groups = self._root_groups
+        root_actions = _ALL_ACTIONS if groups is None else groups[number % len(groups)]
+        cur, expanded = 0, False
         while True:
-            if regularised:
-                self._exploit_blockers(cur)
-            if cur.upper - cur.lower <= 0.0:
+            t = self._tree  # an expansion may have grown (replaced) the arrays
+            status, cur = tree_kernels.descend(t.VF, t.VI, t.QF, t.QI, cur, 0, expanded, num_actions, float(c.xi),
+                                               lam, lam > 0, c.search_depth, self._bonus, root_actions)
+            if status == tree_kernels.DONE:
                 break
-            if cur.children is None:
-                self._expand(cur)
-            if cur is root and (self._decision_reward is not None or self._root_groups is not None):
-                bonus = self._decision_reward  # a* = argmax_a U(b0, a) + R_now(a), within this trial's group
-                first = cur.children if self._root_groups is None else [
-                    cur.children[a] for a in self._root_groups[number % len(self._root_groups)]]
-                qstar = max(first, key=lambda q: q.upper + (0.0 if bonus is None else bonus[q.action]))
-            else:
-                qstar = max(cur.children, key=_upper_of)  # a* = argmax_a U(b, a); first on ties
-            root_gap = root.upper - root.lower
-            best = None
-            best_weu = _NEG_INF
-            for child in qstar.children.values():
-                # WEU(b') = gap(b') - xi * |Phi_b'| / K * gap(b0)  (JAIR 2017 Eq. 6)
-                weu = child.upper - child.lower - xi * child.weight * root_gap
-                if weu >= best_weu:
-                    best_weu, best = weu, child
-            if best is None:  # every scenario terminated under a*
-                break
-            cur = best
-            if cur.depth >= depth_limit or best_weu <= 0.0:
-                break
-        return cur
-
-    def _backup(self, vnode: VNode) -> None:
-        """Propagate bounds from ``vnode`` to the root (Alg. 1, procedure BACKUP)."""
-        while True:
-            self._update_vnode(vnode)
-            q = vnode.parent
-            if q is None:
-                return
-            self._update_qnode(q)
-            vnode = q.parent
-
-    @staticmethod
-    def _update_vnode(v: VNode) -> None:
-        """Bellman backup of a belief node; bounds only ever tighten."""
-        if v.children is None:
-            return
-        lower = upper = v.default_value
-        util = _NEG_INF
-        for q in v.children:
-            if q.lower > lower:
-                lower = q.lower
-            if q.upper > upper:
-                upper = q.upper
-            if q.util_upper > util:
-                util = q.util_upper
-        if lower > v.lower:
-            v.lower = lower
-        if upper < v.upper:
-            v.upper = upper
-        if util < v.util_upper:
-            v.util_upper = util
-
-    def _update_qnode(self, q: QNode) -> None:
-        """Sum of the step reward and the children's bounds; bounds only ever tighten."""
-        lower = upper = q.step_reward
-        util = q.step_reward + self.config.pruning_constant
-        for v in q.children.values():
-            lower += v.lower
-            upper += v.upper
-            util += v.util_upper
-        if lower > q.lower:
-            q.lower = lower
-        if upper < q.upper:
-            q.upper = upper
-        if util < q.util_upper:
-            q.util_upper = util
-
-    # ------------------------------------------------------------ regularisation
-    def _find_blocker(self, vnode: VNode) -> VNode | None:
-        """Nearest ancestor whose subtree cannot beat its default policy after lambda charges."""
-        lam = self.config.pruning_constant
-        cur, count = vnode, 1
-        while cur is not None:
-            if cur.util_upper - count * lam <= cur.default_value:
-                return cur
-            count += 1
-            cur = None if cur.parent is None else cur.parent.parent
-        return None
-
-    def _exploit_blockers(self, vnode: VNode) -> None:
-        """Collapse blocked subtrees to their default policy (reference ``ExploitBlockers``)."""
-        cur = vnode
-        while cur is not None:
-            blocker = self._find_blocker(cur)
-            if blocker is None:
-                return
-            nodes = [cur] if (cur.parent is None or blocker is cur) else list(cur.parent.children.values())
-            for node in nodes:
-                node.lower = node.upper = node.util_upper = node.default_value
-            self._backup(cur)
-            cur = None if cur.parent is None else cur.parent.parent
+            self._expand(cur)
+            expanded = True
+        tree_kernels.backup(t.VF, t.VI, t.QF, t.QI, cur, num_actions, lam)
 
     # --------------------------------------------------------------- expansion
-    def _expand(self, v: VNode) -> None:
-        """Create all action children of ``v`` and their observation children (Alg. 1, EXPAND).
+    def _expand(self, v: int) -> None:
+        """Create all action children of belief node ``v`` and their observation children (Alg. 1, EXPAND).
 
         Every action steps in one :meth:`~BatchPOMDP.step_mixed` call over ``A`` copies of the node's
-        particles, and one stable sort by ``(action, observation)`` lays every child's particles out
+        particles; a stable order by ``(action, observation)`` lays every child's particles out
         contiguously, in ascending action and key order (what a loop over the actions would give).
         """
         model = self.model
-        d = v.depth
-        n = len(v.sid)
+        tree = self._tree
         num_actions = model.num_actions
-        rn = self._streams[d].take(v.sid)  # scenario streams at this depth
-        wv = self._w[v.sid]
-        lam = self.config.pruning_constant
+        d = int(tree.VI[v, tree_kernels.V_DEPTH])
+        states, sid = tree.particles(v)
+        n = len(sid)
+        rn = self._streams[d].take(sid)  # scenario streams at this depth
+        wv = self._w.take(sid)
+        lam = float(self.config.pruning_constant)
         disc = self._disc[d]
-        actions = np.repeat(np.arange(num_actions, dtype=np.int64), n)
-        nxt, rew, obs, term = model.step_mixed(np.concatenate((v.states,) * num_actions), actions,
-                                               np.concatenate((rn,) * num_actions))
-        qnodes = [QNode(v, a) for a in range(num_actions)]
-        for a, q in enumerate(qnodes):
-            q.step_reward = disc * float(np.dot(wv, rew[a * n:(a + 1) * n])) - lam
-        v.children = qnodes
-        self._qnodes += num_actions
-        rows = np.flatnonzero(~term) if term.any() else None  # terminal scenarios leave the tree
-        if rows is None:
-            order = np.lexsort((obs, actions))
-        elif len(rows):
-            order = rows[np.lexsort((obs[rows], actions[rows]))]
+        nxt, rew, obs, term = model.step_mixed(np.concatenate((states,) * num_actions),
+                                               np.repeat(self._action_ids, n), np.concatenate((rn,) * num_actions))
+        step_rewards = np.array([disc * float(np.dot(wv, rew[a * n:(a + 1) * n])) - lam for a in range(num_actions)])
+        order, child_sid, child_start, child_action, child_obs = tree_kernels.group_children(
+            np.ascontiguousarray(obs, dtype=np.int64), np.ascontiguousarray(term, dtype=np.bool_), sid, n,
+            num_actions)
+        m = len(order)
+        tree.reserve(len(child_action), num_actions, m)
+        base = tree.num_particles
+        child_states = tree.states[base:base + m]
+        if nxt.dtype == child_states.dtype:
+            np.take(nxt, order, axis=0, out=child_states)
         else:
-            order = rows
-        if len(order):
-            act_o, obs_o = actions[order], obs[order]
-            cut = np.flatnonzero((act_o[1:] != act_o[:-1]) | (obs_o[1:] != obs_o[:-1])) + 1
-            starts = np.concatenate(([0], cut))
-            counts = np.diff(np.append(starts, len(order))).tolist()
-            children = []
-            for a, k in zip(act_o[starts].tolist(), obs_o[starts].tolist()):
-                child = VNode(None, None, d + 1, 0.0, qnodes[a], k)
-                qnodes[a].children[k] = child
-                children.append(child)
-            sid = v.sid[order % n]  # row a * n + k holds particle k
-            self._init_children(children, nxt[order], sid, counts, d + 1)
-            self._vnodes += len(children)
-        for q in qnodes:
-            lower = upper = q.step_reward
-            for child in q.children.values():
-                lower += child.lower
-                upper += child.upper
-            q.lower, q.upper, q.util_upper = lower, upper, upper + lam
+            child_states[:] = nxt[order]
+        tree.sid[base:base + m] = child_sid
+        tree.num_particles += m
+        if m:
+            lower, upper, weight, action = self._bounds(child_states, child_sid, child_start, d + 1)
+        else:  # every scenario terminated
+            lower = upper = weight = np.empty(0)
+            action = np.empty(0, dtype=np.int64)
+        tree_kernels.add_children(tree.VF, tree.VI, tree.QF, tree.QI, v, tree.num_vnodes, tree.num_qnodes,
+                                  num_actions, step_rewards, child_start, child_action, child_obs, lower, upper,
+                                  weight, action, base, d + 1, lam, self.config.search_depth - 1)
+        tree.num_vnodes += len(child_action)
+        tree.num_qnodes += num_actions
 
-    def _init_children(self, nodes: list[VNode], states, sid, counts: list[int], depth: int) -> None:
-        """InitBounds for a batch of sibling nodes whose particles are consecutive runs of ``counts``.
+    def _bounds(self, states, sid, bounds_at, depth: int):
+        """InitBounds for sibling nodes whose particles are the runs ``bounds_at[j] .. bounds_at[j + 1]``.
 
-        One ``upper_bound`` call and one lower-bound batch (direct or rollout)
-        for all of them; per-node weighted sums by ``np.add.reduceat``.
+        One ``upper_bound`` call and one lower-bound batch (direct or rollout) for all of them; per node the
+        weighted, discounted sums by ``np.add.reduceat``. Returns per node ``(lower, upper, weight,
+        default action)``.
         """
-        c = self.config
-        ends = list(accumulate(counts))
-        starts = [e - k for e, k in zip(ends, counts)]
-        starts_arr = np.array(starts, dtype=np.int64)
-        w = self._w[sid]
+        starts = bounds_at[:-1]
+        counts = np.diff(bounds_at)
+        w = self._w.take(sid)
         disc = self._disc[depth]
-        ub = np.add.reduceat(w * self.model.upper_bound(states), starts_arr) * disc
+        upper = np.add.reduceat(w * self.model.upper_bound(states), starts) * disc
         direct = self.model.lower_bound(states)
         if direct is not None:
             lb_particle, acts = direct
-            first_actions = np.asarray(acts)[starts_arr]
+            first_actions = np.asarray(acts)[starts]
         else:
-            lb_particle, first_actions = self._rollout(states, sid, counts, starts_arr, depth)
-        lb = np.add.reduceat(w * lb_particle, starts_arr) * disc
-        wsum = np.add.reduceat(w, starts_arr)
-        lam = c.pruning_constant
-        last_depth = c.search_depth - 1
-        for node, s0, s1, lo, up, wt, act in zip(
-            nodes, starts, ends, lb.tolist(), ub.tolist(), wsum.tolist(), first_actions.tolist(),
-        ):
-            node.states = states[s0:s1]
-            node.sid = sid[s0:s1]
-            node.weight = wt
-            node.lower = node.default_value = lo
-            node.default_action = act
-            node.util_upper = up
-            up -= lam
-            # close the gap where no more search can happen (reference InitBounds)
-            node.upper = lo if (up < lo or depth == last_depth) else up
-
+            lb_particle, first_actions = self._rollout(states, sid, counts, starts, depth)
+        lower = np.add.reduceat(w * lb_particle, starts) * disc
+        weight = np.add.reduceat(w, starts)
+        return (np.ascontiguousarray(lower, dtype=np.float64), np.ascontiguousarray(upper, dtype=np.float64),
+                weight, np.ascontiguousarray(first_actions, dtype=np.int64))
     def _rollout(self, states, sid, counts, starts, depth: int) -> tuple[np.ndarray, np.ndarray]:
         """Batched default-policy rollouts of all particles of several nodes at once.
 
@@ -516,29 +409,3 @@ class Despot:
             best_a, best_v = v.default_action, default
         return best_a, best_v
 
-
-def _upper_of(q: QNode) -> float:
-    """Sort key: the action node's upper bound."""
-    return q.upper
-
-
-def tree_signature(v: VNode) -> tuple:
-    """Hashable serialisation of a subtree: structure, scenario ids and exact bounds.
-
-    Two searches with the same seed and trial budget must give equal signatures.
-    """
-    kids = ()
-    if v.children is not None:
-        kids = tuple(
-            (q.action, q.step_reward, q.lower, q.upper,
-             tuple((obs, tree_signature(c)) for obs, c in q.children.items()))
-            for q in v.children
-        )
-    return (v.depth, v.obs, v.lower, v.upper, v.default_action, tuple(v.sid.tolist()), kids)
-
-
-def tree_size(v: VNode) -> int:
-    """Number of belief nodes in the subtree rooted at ``v``."""
-    if v.children is None:
-        return 1
-    return 1 + sum(tree_size(c) for q in v.children for c in q.children.values())
