@@ -25,6 +25,7 @@ exit", ``10 * gamma ** (n - x - 1)`` (``RockSampleEastScenarioLowerBound``).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..model import BatchPOMDP, StepResult
 
@@ -146,6 +147,14 @@ class RockSample(BatchPOMDP):
         obs = np.where(correct, good, 1 - good)
         return StepResult(states, np.zeros(n), obs, np.zeros(n, dtype=bool))
 
+    def step_mixed(self, states, actions, random_numbers):
+        """One action per particle in one compiled pass over the same tables as :meth:`step` (the solver
+        expands a node by stepping all 5 + k actions at once)."""
+        return StepResult(*_step_rows(np.ascontiguousarray(states, dtype=np.int64),
+                                      np.ascontiguousarray(actions, dtype=np.int64),
+                                      np.ascontiguousarray(random_numbers, dtype=np.float64),
+                                      self.move_cell, self.move_reward, self.move_exit, self.rock_at, self.efficiency))
+
     def observation_likelihood(self, next_states, action, obs_key):
         """Sensor model: efficiency if the report matches the rock, else 1 - efficiency."""
         n = len(next_states)
@@ -186,3 +195,33 @@ class RockSample(BatchPOMDP):
         """Start cell, each rock good with probability 1/2."""
         bits = rng.integers(0, 2, self.num_rocks)
         return np.array([self.start_cell, int(np.dot(bits, 1 << np.arange(self.num_rocks)))], dtype=np.int64)
+
+
+@njit(cache=True)
+def _step_rows(states, actions, u, move_cell, move_reward, move_exit, rock_at, efficiency):
+    """:meth:`RockSample.step` row by row, each row with its own action."""
+    n = states.shape[0]
+    nxt = np.empty_like(states)
+    rewards = np.zeros(n)
+    obs = np.full(n, OBS_NONE, dtype=np.int64)
+    terminal = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        cell, mask, a = states[i, 0], states[i, 1], actions[i]
+        nxt[i, 0], nxt[i, 1] = cell, mask
+        if a < SAMPLE:
+            nxt[i, 0] = move_cell[cell, a]
+            rewards[i] = move_reward[cell, a]
+            terminal[i] = move_exit[cell, a]
+        elif a == SAMPLE:
+            rock = rock_at[cell]
+            if rock < 0:
+                rewards[i] = -100.0
+            else:
+                bit = np.int64(1) << rock
+                rewards[i] = 10.0 if mask & bit else -10.0
+                nxt[i, 1] = mask & ~bit
+        else:
+            rock = a - SAMPLE - 1
+            good = (mask >> rock) & 1
+            obs[i] = good if u[i] < efficiency[cell, rock] else 1 - good
+    return nxt, rewards, obs, terminal
