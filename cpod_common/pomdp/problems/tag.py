@@ -20,122 +20,66 @@ Bounds as in the reference defaults: the upper bound is the shortest-path
 bound ``-(1 - gamma**d) / (1 - gamma) + 10 * gamma**d`` (``TagSPParticleUpperBound``),
 the default policy is the optimal MDP action of the group's most likely state
 (``MODE-MDP``); the reference runs Tag with pruning constant lambda = 0.01.
-Unlike the reference, rollouts stop after ``max_rollout_steps`` (15) steps
-and continue with the exact expected value of a *patrol* policy -- tag when
-the "same cell" observation arrives, otherwise follow a fixed route that
-depends only on the (observed) robot cell.  That policy uses observations
-only, so the value is still a valid lower bound; it is much tighter than the
-reference's cut-off value -1 / (1 - gamma), and it makes rollouts six times
-shorter, which buys many more trials in Python.
+
+Rollouts, two ways (``rollout_cut``):
+
+* ``None`` (default), the reference's: the default policy rolls out to the
+  search depth D (at most ``max_policy_sim_len`` steps), and the trivial bound
+  ``-1 / (1 - gamma)`` (``TrivialParticleLowerBound``: the best worst-case
+  reward, -1 a move, for ever) closes what is left;
+* a number of steps, e.g. 15: rollouts stop there and continue with the exact
+  expected value of a *patrol* policy -- tag when the "same cell" observation
+  arrives, otherwise follow a fixed route that depends only on the (observed)
+  robot cell. That policy uses observations only, so the value is still a
+  valid lower bound; it is much tighter than the trivial one, and rollouts
+  six times shorter buy more trials.
+
+Whole rollouts run in one compiled call (:meth:`Tag.rollout`), with the values
+of the solver's generic loop to the last bit.
 """
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 import scipy.sparse as sparse
 import scipy.sparse.linalg as sparse_linalg
+from numba import njit
 
 from ..despot import dense_keys
 from ..model import BatchPOMDP, StepResult
+from ..rollout_kernels import discounts, group_segments, heaviest, push_split
+from .tag_floor import EAST, NORTH, SOUTH, TAG, WEST, TagFloor  # noqa: F401 (the actions, re-exported)
 
-NORTH, EAST, SOUTH, WEST, TAG = 0, 1, 2, 3, 4
-_DIRECTIONS = ((0, 1), (1, 0), (0, -1), (-1, 0))
 TAG_MAP = ("#####...##", "#####...##", "#####...##", "..........", "..........")  # rows y = 0..4
 TAG_PRUNING_CONSTANT = 0.01  # reference tag/main.cpp InitializeDefaultParameters
+PATROL_ROLLOUT_CUT = 15  # steps, where rollouts stop for the patrol policy's value when the cut is on
 
 
 class Tag(BatchPOMDP):
     """Laser-free Tag on the 29-cell map; see the module docstring."""
 
-    def __init__(self, discount: float = 0.95, tag_reward: float = 10.0) -> None:
+    def __init__(self, discount: float = 0.95, tag_reward: float = 10.0, rollout_cut: int | None = None) -> None:
+        if rollout_cut is not None and rollout_cut < 1:
+            raise ValueError("rollout_cut must be a positive number of steps, or None")
         self.num_actions = 5
         self.discount = discount
         self.state_dim = 2
         self.state_dtype = np.int64
         self.tag_reward = tag_reward
-        self.cells = [(x, y) for y, row in enumerate(TAG_MAP) for x, ch in enumerate(row) if ch != "#"]
-        self.num_cells = nc = len(self.cells)
-        self.same_cell_obs = nc
-        index = {c: i for i, c in enumerate(self.cells)}
-        self._index = index
-        self.move = np.empty((nc, 5), dtype=np.int64)  # robot cell after each action
-        for i, (x, y) in enumerate(self.cells):
-            for a, (dx, dy) in enumerate(_DIRECTIONS):
-                self.move[i, a] = index.get((x + dx, y + dy), i)
-            self.move[i, TAG] = i
-        self._build_opponent_tables(index)
-        self.distance = self._floor_distances()
-        d = self.distance
-        self._sp_value = -(1 - discount**d) / (1 - discount) + tag_reward * discount**d  # (rob, opp)
+        self.floor = floor = TagFloor(TAG_MAP, tag_reward)
+        self.cells, self.num_cells, self._index = floor.cells, floor.num_cells, floor.index
+        self.same_cell_obs = floor.num_cells
+        self.move, self.opp_prob, self.distance = floor.move, floor.opp_prob, floor.distance
+        self._sp_value = floor.shortest_path_value(discount, tag_reward)  # (rob, opp)
         self.policy = self._mdp_policy()  # (rob * nc + opp,) optimal fully observable action
-        self.max_rollout_steps = 15
-        self.patrol_route, self.patrol_value = _patrol_policy(self)  # route (nc,), value (nc * nc,)
-
-    # ------------------------------------------------------------------ tables
-    def _build_opponent_tables(self, index) -> None:
-        """Cumulative opponent move distribution per (robot, opponent) (reference ``OppTransitionDistribution``)."""
-        nc = self.num_cells
-        self.opp_next = np.zeros((nc, nc, 5), dtype=np.int64)
-        self.opp_cum = np.ones((nc, nc, 5))
-        self.opp_prob = np.zeros((nc, nc, nc))  # full transition matrix for value iteration
-        for r, (rx, ry) in enumerate(self.cells):
-            for o, (ox, oy) in enumerate(self.cells):
-                dist: dict[int, float] = {}
-
-                def add(dx, dy, p):
-                    """Add probability ``p`` to the cell at offset (dx, dy), or to staying if it is a wall."""
-                    j = index.get((ox + dx, oy + dy), o)
-                    dist[j] = dist.get(j, 0.0) + p
-
-                if ox == rx:
-                    add(1, 0, 0.2)
-                    add(-1, 0, 0.2)
-                else:
-                    add(1 if ox > rx else -1, 0, 0.4)
-                if oy == ry:
-                    add(0, 1, 0.2)
-                    add(0, -1, 0.2)
-                else:
-                    add(0, 1 if oy > ry else -1, 0.4)
-                add(0, 0, 0.2)
-                items = sorted(dist.items())  # the reference iterates a std::map
-                cum = np.cumsum([p for _, p in items])
-                k = len(items)
-                self.opp_next[r, o, :k] = [j for j, _ in items]
-                self.opp_next[r, o, k:] = items[-1][0]
-                self.opp_cum[r, o, :k] = cum
-                self.opp_cum[r, o, k - 1 :] = np.inf  # absorb rounding: the last entry catches u ~ 1
-                for j, p in items:
-                    self.opp_prob[r, o, j] = p
-        # every move probability is a multiple of 0.2, so the first entry with cum >= u depends
-        # only on the fifth of [0, 1) that u falls in: one lookup instead of five comparisons
-        mid = (np.arange(5) + 0.5) / 5
-        k = (self.opp_cum.reshape(nc * nc, 5)[:, None, :] < mid[None, :, None]).sum(axis=2)
-        self._opp_by_fifth = np.take_along_axis(self.opp_next.reshape(nc * nc, 5), k, axis=1).ravel()
-        rob, opp = np.divmod(np.arange(nc * nc), nc)
-        caught = (rob == opp)[:, None]
-        is_tag = (np.arange(5) == TAG)[None, :]
-        self._next_rob_sa = self.move[rob].ravel()  # (state * 5 + action,) robot cell after the action
-        self._reward_sa = np.where(is_tag, np.where(caught, self.tag_reward, -self.tag_reward), -1.0).ravel()
-        self._terminal_sa = (is_tag & caught).ravel()
-
-    def _floor_distances(self) -> np.ndarray:
-        """All-pairs shortest-path distances on the floor (breadth-first search)."""
-        nc = self.num_cells
-        dist = np.full((nc, nc), np.inf)
-        for s in range(nc):
-            dist[s, s] = 0
-            queue = deque([s])
-            while queue:
-                c = queue.popleft()
-                for a in range(4):
-                    n = self.move[c, a]
-                    if dist[s, n] == np.inf:
-                        dist[s, n] = dist[s, c] + 1
-                        queue.append(n)
-        return dist.astype(np.int64)
+        self.rollout_cut = rollout_cut
+        self.max_rollout_steps = rollout_cut
+        if rollout_cut is None:  # the reference: -1 a step for ever
+            self.patrol_route = None
+            self._tail = np.full(self.num_cells**2, -1.0 / (1.0 - discount))
+        else:
+            self.patrol_route, self.patrol_value = _patrol_policy(self)  # route (nc,), value (nc * nc,)
+            self._tail = self.patrol_value
 
     def _mdp_policy(self) -> np.ndarray:
         """Optimal action of the fully observable problem by value iteration (reference ``MDP`` policy)."""
@@ -166,14 +110,15 @@ class Tag(BatchPOMDP):
 
     def step_mixed(self, states, actions, random_numbers):
         """Vectorised step with one action per particle (table lookups only)."""
+        f = self.floor
         sidx = states[:, 0] * self.num_cells + states[:, 1]
         sa = sidx * 5 + actions  # (state, action) row of the lookup tables
         nxt = np.empty_like(states)
-        nxt[:, 0] = nrob = self._next_rob_sa.take(sa)
+        nxt[:, 0] = nrob = f.next_rob_sa.take(sa)
         fifth = np.minimum((random_numbers * 5).astype(np.int64), 4)
-        nxt[:, 1] = nopp = self._opp_by_fifth.take(sidx * 5 + fifth)
-        rewards = self._reward_sa.take(sa)
-        terminal = self._terminal_sa.take(sa)
+        nxt[:, 1] = nopp = f.opp_by_fifth.take(sidx * 5 + fifth)
+        rewards = f.reward_sa.take(sa)
+        terminal = f.terminal_sa.take(sa)
         obs = np.where(nrob == nopp, self.same_cell_obs, nrob)
         return StepResult(nxt, rewards, obs, terminal)
 
@@ -208,8 +153,19 @@ class Tag(BatchPOMDP):
         return lut[groups]
 
     def tail_value(self, states):
-        """Expected value of the patrol policy from each state (a valid, observation-only policy)."""
-        return self.patrol_value[states[:, 0] * self.num_cells + states[:, 1]]
+        """Where a rollout stops: the patrol policy's expected value with the cut, else ``-1 / (1 - gamma)``."""
+        return self._tail[states[:, 0] * self.num_cells + states[:, 1]]
+
+    def rollout(self, states, groups, weights, random_numbers):
+        """MODE-MDP rolled out for ``len(random_numbers)`` steps and closed by :meth:`tail_value`, in one
+        compiled call (the solver's hook; the generic loop's values and first actions to the last bit)."""
+        f = self.floor
+        return _mode_mdp_rollouts(np.ascontiguousarray(states, dtype=np.int64),
+                                  np.ascontiguousarray(groups, dtype=np.int64),
+                                  np.ascontiguousarray(weights, dtype=np.float64),
+                                  np.ascontiguousarray(random_numbers, dtype=np.float64), self.discount,
+                                  self.num_cells, self.policy, f.next_rob_sa, f.opp_by_fifth, f.reward_sa,
+                                  f.terminal_sa, self._tail)
 
     def evaluate_patrol(self, route: np.ndarray) -> np.ndarray:
         """Exact value ``(nc * nc,)`` of "tag on the same-cell observation, else move ``route[robot]``".
@@ -277,3 +233,51 @@ def _patrol_policy(model: Tag) -> tuple[np.ndarray, np.ndarray]:
 
 
 _PATROL_CACHE: dict[tuple[float, float], np.ndarray] = {}
+
+
+@njit(cache=True)
+def _mode_mdp_rollouts(states, groups, weights, u, gamma, nc, policy, next_rob_sa, opp_by_fifth, reward_sa,
+                       terminal_sa, tail):
+    """Every group's MODE-MDP rollout (reference ``DefaultPolicy::RecursiveValue``), group by group.
+
+    A group takes the MDP action of its heaviest state (the lowest state index on ties, as ``argmax`` of the
+    generic code's weighted histogram), steps, and splits by observation; each subgroup carries on alone. The
+    particles of a group stay in their input order, so every sum runs in the generic loop's order.
+    """
+    n = states.shape[0]
+    horizon = u.shape[0]
+    disc = discounts(gamma, horizon)
+    values = np.zeros(n)
+    first = np.zeros(n, dtype=np.int64)
+    sidx = states[:, 0] * nc + states[:, 1]
+    work, seg_start, seg_end, seg_t, top = group_segments(groups)
+    mass = np.zeros(nc * nc)
+    keys = np.empty(n, dtype=np.int64)
+    scratch = np.empty(n, dtype=np.int64)
+    while top:
+        top -= 1
+        s, e, t = seg_start[top], seg_end[top], seg_t[top]
+        if t < horizon or t == 0:  # a group acts (at depth D only to name its first action)
+            a = policy[heaviest(sidx, work, s, e, weights, mass)]
+            if t == 0:
+                for j in range(s, e):
+                    first[work[j]] = a
+        if t == horizon:
+            for j in range(s, e):
+                values[work[j]] += disc[t] * tail[sidx[work[j]]]
+            continue
+        alive = s
+        for j in range(s, e):
+            i = work[j]
+            sa = sidx[i] * 5 + a
+            nrob = next_rob_sa[sa]
+            nopp = opp_by_fifth[sidx[i] * 5 + min(int(u[t, i] * 5.0), 4)]
+            values[i] += disc[t] * reward_sa[sa]
+            if terminal_sa[sa]:
+                continue
+            sidx[i] = nrob * nc + nopp
+            keys[alive - s] = nc if nrob == nopp else nrob
+            work[alive] = i
+            alive += 1
+        top = push_split(work, keys, scratch, s, alive - s, t + 1, seg_start, seg_end, seg_t, top)
+    return values, first
