@@ -13,6 +13,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[dev,plots,dask]"
 	$(PY) -m cpod_common.cpod_kernels  # compile the planner's kernels once (~15 s), into numba's cache
+	$(PY) -m cpod_common.pomdp  # and the DESPOT solver's and its benchmark problems' (~15 s)
 	touch $(STAMP)
 
 demo: $(STAMP)
