@@ -12,6 +12,7 @@ RUNS = [
     ("DESPOT on RockSample(7,8), 1 s per step", despot.main,
      ["--problem", "rocksample", "--size", "7", "--rocks", "8", "--runs", "5", "--seconds", "1"]),
     ("DESPOT on Tag, 1 s per step", despot.main, ["--problem", "tag", "--runs", "5", "--seconds", "1"]),
+    ("DESPOT on LaserTag, 1 s per step", despot.main, ["--problem", "lasertag", "--runs", "5", "--seconds", "1"]),
     ("CPoD planner per decision", planner.main, ["--seeds", "2"]),
     ("distributed lockstep", distributed.main, []),
     ("evaluation wall time", evaluation.main, []),
