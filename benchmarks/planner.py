@@ -1,6 +1,6 @@
 """Benchmark: the CPoD planner's time per decision, and decision quality against its wall budget.
 
-    python -m benchmarks.planner                       # timing at the default K, D and trial budget
+    python -m benchmarks.planner                       # timing and trials/s at the default K, D and trial budget
     python -m benchmarks.planner --occlusion paper,hypotheses   # ... for each model of what the ego cannot see
     python -m benchmarks.planner --sweep --trials 20   # wall budgets 0.05 … 0.4 s and the default trial budget
 
@@ -60,9 +60,11 @@ def timing(names, seeds, jobs, occlusions=(None,)):
             with ProcessPoolExecutor(jobs) as pool:
                 out = list(pool.map(run_trial, [name] * len(seeds), seeds, [cfg] * len(seeds)))
             times = np.concatenate([t for _, t, _ in out]) * 1e3
+            trials = np.concatenate([n for _, _, n in out])
             print(f"{name:12s} occlusion={cfg.occlusion:10s} K={cfg.num_scenarios} D={cfg.search_depth} "
                   f"trials={cfg.max_trials}: {len(times)} decisions, p50 {np.percentile(times, 50):6.1f} ms, "
-                  f"p95 {np.percentile(times, 95):6.1f} ms", flush=True)
+                  f"p95 {np.percentile(times, 95):6.1f} ms, {trials.sum() / (times.sum() / 1e3):6.0f} trials per "
+                  f"second of planning", flush=True)
 
 
 def sweep(names, trials, jobs, budgets=BUDGETS, trial_budgets=()):
