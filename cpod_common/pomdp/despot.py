@@ -321,7 +321,7 @@ class Despot:
         default action)``.
         """
         starts = bounds_at[:-1]
-        counts = np.diff(bounds_at)
+        counts = bounds_at[1:] - bounds_at[:-1]
         w = self._w.take(sid)
         disc = self._disc[depth]
         upper = np.add.reduceat(w * self.model.upper_bound(states), starts) * disc

@@ -54,6 +54,16 @@ def group_segments(groups):
 def push_split(work, keys, scratch, s, m, t, seg_start, seg_end, seg_t, top):
     """Order ``work[s:s + m]`` stably by ``keys[:m]`` and push each run of equal keys as a segment at step ``t``;
     returns the new stack top."""
+    same = True
+    for j in range(1, m):
+        if keys[j] != keys[0]:
+            same = False
+            break
+    if same:  # the common case (Tag: the robot's own cell, one for the whole group): nothing to reorder
+        if m:
+            seg_start[top], seg_end[top], seg_t[top] = s, s + m, t
+            top += 1
+        return top
     order = stable_order(keys, m)
     for j in range(m):
         scratch[j] = work[s + order[j]]
@@ -71,18 +81,23 @@ def push_split(work, keys, scratch, s, m, t, seg_start, seg_end, seg_t, top):
 
 
 @inlined
-def heaviest(key, work, s, e, weights, mass):
+def heaviest(key, work, s, e, weights, mass, seen):
     """The ``key`` (an int per particle, below ``len(mass)``) with the largest total weight in the segment
-    ``work[s:e]``, the lowest on ties (as ``argmax`` of a weighted histogram); ``mass`` is zero scratch and
-    is left zero. Weights add in segment order."""
-    for j in range(s, e):
-        mass[key[work[j]]] += weights[work[j]]
-    best_key = -1
-    best = 0.0
+    ``work[s:e]``, the lowest on ties (as ``argmax`` of a weighted histogram). Weights add in segment order.
+    Scratch: ``mass`` is zero and is left zero; ``seen`` (as long as the batch) lists the keys met."""
+    distinct = 0
     for j in range(s, e):
         k = key[work[j]]
+        if mass[k] == 0.0:
+            seen[distinct] = k
+            distinct += 1
+        mass[k] += weights[work[j]]
+    best_key = -1
+    best = 0.0
+    for j in range(distinct):
+        k = seen[j]
         if best_key < 0 or mass[k] > best or (mass[k] == best and k < best_key):
             best_key, best = k, mass[k]
-    for j in range(s, e):
-        mass[key[work[j]]] = 0.0
+    for j in range(distinct):
+        mass[seen[j]] = 0.0
     return best_key

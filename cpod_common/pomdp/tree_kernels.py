@@ -34,6 +34,7 @@ QF_COLS, QI_COLS = 4, 4
 DONE, EXPAND = 0, 1  # what :func:`descend` asks of its caller
 NEG_INF = -np.inf
 _INSERTION_SORT_MAX = 32  # below this many keys a stable insertion sort beats np.argsort's allocation
+_COUNTING_SORT_SPAN = 64  # keys that span at most this range (plus their number) sort by counting
 
 
 @inlined
@@ -206,17 +207,37 @@ def descend(VF, VI, QF, QI, cur, root, expanded, num_actions, xi, lam, regularis
 
 @inlined
 def stable_order(keys, k):
-    """Indices that sort ``keys[:k]`` ascending, equal keys in their first order (a stable sort)."""
+    """Indices that sort ``keys[:k]`` ascending, equal keys in their first order (a stable sort): by counting
+    where the keys span a small range (sensor readings, cells), else insertion sort or numpy's merge sort."""
+    idx = np.empty(k, dtype=np.int64)
+    if k == 0:
+        return idx
+    lo = keys[0]
+    hi = keys[0]
+    for i in range(1, k):
+        if keys[i] < lo:
+            lo = keys[i]
+        elif keys[i] > hi:
+            hi = keys[i]
+    if 0 <= hi - lo <= k + _COUNTING_SORT_SPAN:  # (a difference that overflowed is negative)
+        count = np.zeros(hi - lo + 2, dtype=np.int64)
+        for i in range(k):
+            count[keys[i] - lo + 1] += 1
+        for v in range(1, hi - lo + 2):
+            count[v] += count[v - 1]
+        for i in range(k):
+            v = keys[i] - lo
+            idx[count[v]] = i
+            count[v] += 1
+        return idx
     if k > _INSERTION_SORT_MAX:
         return np.argsort(keys[:k], kind="mergesort")
-    idx = np.arange(k)
-    for i in range(1, k):
+    for i in range(k):
         j = i
-        cur = idx[i]
-        while j > 0 and keys[idx[j - 1]] > keys[cur]:
+        while j > 0 and keys[idx[j - 1]] > keys[i]:
             idx[j] = idx[j - 1]
             j -= 1
-        idx[j] = cur
+        idx[j] = i
     return idx
 
 

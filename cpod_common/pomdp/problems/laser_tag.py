@@ -237,7 +237,7 @@ def _step_rows(states, actions, u, nc, next_rob_sa, opp_by_fifth, reward_sa, ter
 
 
 @njit(cache=True, inline="always")
-def _shr_action(rob, opp, last, clock, work, s, e, weights, mass, move):
+def _shr_action(rob, opp, last, clock, work, s, e, weights, mass, seen, move):
     """The SHR action of the group ``work[s:e]`` (``rob``... are per-particle arrays; see the module docstring)."""
     i0 = work[s]
     if last[i0] < 0:
@@ -247,7 +247,7 @@ def _shr_action(rob, opp, last, clock, work, s, e, weights, mass, move):
     elif rob[i0] == opp[i0]:  # the "same cell" observation: tag
         return TAG
     else:
-        cell = heaviest(rob, work, s, e, weights, mass)
+        cell = heaviest(rob, work, s, e, weights, mass, seen)
         candidates = np.empty(4, dtype=np.int64)
         count = 0
         for d in range(4):  # neither into an obstacle nor back where it came from
@@ -274,8 +274,9 @@ def _shr_actions(states, groups, weights, nc, move):
     last, clock = states[:, COL_LAST_ACTION].copy(), states[:, COL_CLOCK].copy()
     work, seg_start, seg_end, _, count = group_segments(groups)
     mass = np.zeros(nc)
+    seen = np.empty(n, dtype=np.int64)
     for g in range(count):
-        a = _shr_action(rob, opp, last, clock, work, seg_start[g], seg_end[g], weights, mass, move)
+        a = _shr_action(rob, opp, last, clock, work, seg_start[g], seg_end[g], weights, mass, seen, move)
         for j in range(seg_start[g], seg_end[g]):
             out[work[j]] = a
     return out
@@ -295,13 +296,14 @@ def _shr_rollouts(states, groups, weights, u, gamma, nc, move, next_rob_sa, opp_
     last, clock = states[:, COL_LAST_ACTION].copy(), states[:, COL_CLOCK].copy()
     work, seg_start, seg_end, seg_t, top = group_segments(groups)
     mass = np.zeros(nc)
+    seen = np.empty(n, dtype=np.int64)
     keys = np.empty(n, dtype=np.int64)
     scratch = np.empty(n, dtype=np.int64)
     while top:
         top -= 1
         s, e, t = seg_start[top], seg_end[top], seg_t[top]
         if t < horizon or t == 0:  # a group acts (at depth D only to name its first action)
-            a = _shr_action(rob, opp, last, clock, work, s, e, weights, mass, move)
+            a = _shr_action(rob, opp, last, clock, work, s, e, weights, mass, seen, move)
             if t == 0:
                 for j in range(s, e):
                     first[work[j]] = a
@@ -322,7 +324,7 @@ def _shr_rollouts(states, groups, weights, u, gamma, nc, move, next_rob_sa, opp_
                 if t == horizon:
                     values[i] += disc[t] * tail
                     break
-                a = _shr_action(rob, opp, last, clock, work, s, e, weights, mass, move)
+                a = _shr_action(rob, opp, last, clock, work, s, e, weights, mass, seen, move)
             continue
         alive = s
         for j in range(s, e):

@@ -252,13 +252,14 @@ def _mode_mdp_rollouts(states, groups, weights, u, gamma, nc, policy, next_rob_s
     sidx = states[:, 0] * nc + states[:, 1]
     work, seg_start, seg_end, seg_t, top = group_segments(groups)
     mass = np.zeros(nc * nc)
+    seen = np.empty(n, dtype=np.int64)
     keys = np.empty(n, dtype=np.int64)
     scratch = np.empty(n, dtype=np.int64)
     while top:
         top -= 1
         s, e, t = seg_start[top], seg_end[top], seg_t[top]
         if t < horizon or t == 0:  # a group acts (at depth D only to name its first action)
-            a = policy[heaviest(sidx, work, s, e, weights, mass)]
+            a = policy[heaviest(sidx, work, s, e, weights, mass, seen)]
             if t == 0:
                 for j in range(s, e):
                     first[work[j]] = a
