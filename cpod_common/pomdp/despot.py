@@ -134,7 +134,6 @@ def dense_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uniq, inv.astype(np.int64, copy=False)
 
 
-
 _kernels_loaded = False
 
 
@@ -335,6 +334,7 @@ class Despot:
         weight = np.add.reduceat(w, starts)
         return (np.ascontiguousarray(lower, dtype=np.float64), np.ascontiguousarray(upper, dtype=np.float64),
                 weight, np.ascontiguousarray(first_actions, dtype=np.int64))
+
     def _rollout(self, states, sid, counts, starts, depth: int) -> tuple[np.ndarray, np.ndarray]:
         """Batched default-policy rollouts of all particles of several nodes at once.
 
