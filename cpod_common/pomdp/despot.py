@@ -20,7 +20,11 @@ NIPS 2013.  Structure and defaults follow the reference C++ implementation
 * a model's :meth:`~BatchPOMDP.decision_reward` (a reward of the decision
   taken now, scored on the current belief) is added only where the root's
   action is chosen: the trial's first action and the returned action. The
-  tree's bounds never include it.
+  tree's bounds never include it;
+* a model's :meth:`~BatchPOMDP.root_action_groups` make the trials take
+  turns: trial ``i`` starts with the best action of group ``i % len(groups)``
+  (upper bound plus decision reward); the returned action is still the best
+  lower bound over all actions.
 
 Speed matters because the plan improves with trials. The tree lives in arrays
 and every walk over it (descent, backup, blockers, grouping of new children) is
