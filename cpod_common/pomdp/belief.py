@@ -74,7 +74,12 @@ class ParticleBelief:
         Splitting by doubling follows the reference (``split`` in its
         ``ParticleBelief`` constructor) and delays particle depletion.
         """
-        states, weights = model.initial_belief(rng)
+        return cls.from_particles(model, *model.initial_belief(rng), rng, min_particles)
+
+    @classmethod
+    def from_particles(cls, model: BatchPOMDP, states: np.ndarray, weights: np.ndarray, rng: np.random.Generator,
+                       min_particles: int = 2500) -> "ParticleBelief":
+        """A belief of these weighted particles, split into copies as :meth:`from_model` does."""
         copies = 1
         while len(states) * copies < min_particles:
             copies *= 2

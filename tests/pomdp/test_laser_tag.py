@@ -147,3 +147,19 @@ def test_the_belief_localises_the_robot(model):
         belief.update(a, int(obs[0]), rng)
     robot_mass = np.bincount(belief.states[:, 0], weights=belief.weights, minlength=model.num_cells)
     assert robot_mass[true[0, 0]] > 0.5
+
+
+def test_a_game_starts_with_the_robot_in_its_own_cell_and_keeps_knowing_it(model):
+    """As the reference's InitialBelief: the robot's start cell is known, the opponent anywhere."""
+    rng = np.random.default_rng(3)
+    true = state(model, (0, 0), (10, 6))
+    belief = ParticleBelief.from_particles(model, *model.start_belief(true), rng)
+    assert (belief.states[:, 0] == true[0]).all()
+    opponent_mass = np.bincount(belief.states[:, 1], weights=belief.weights, minlength=model.num_cells)
+    np.testing.assert_allclose(opponent_mass, 1.0 / model.num_cells)
+    true = true[None]
+    for a in (NORTH, NORTH, EAST, WEST, SOUTH, EAST):  # moves into the wall at x = 0 included
+        true, _, obs, term = model.step(true, a, rng.random(1))
+        assert not term[0]
+        belief.update(a, int(obs[0]), rng)
+        assert (belief.states[:, 0] == true[0, 0]).all()  # deterministic moves: the robot's cell stays known

@@ -1,13 +1,16 @@
 """LaserTag (Somani, Ye, Hsu, Lee, NIPS 2013; DESPOT's own benchmark), as in the reference ``laser_tag`` example.
 
 Tag on a 7 x 11 grid with 8 obstacles (:mod:`.tag_floor`: the same moves, rewards, evading opponent and
-discount 0.95), where the robot does not know its own cell either: both start uniformly at random, and
-after every step the robot reads a laser range finder with 8 beams (north, east, south, west, then the
+discount 0.95), where the robot does not see the opponent's cell but, after every step, reads a laser
+range finder with 8 beams (north, east, south, west, then the
 diagonals NE, SE, SW, NW, the reference's ``Compass`` order). A beam's true range ``r`` is the distance
 to the first obstacle, edge of the grid or the opponent (in cells, times sqrt(2) on a diagonal); its
 reading is ``floor(r - |n|)`` with ``n`` normal, sigma 2.5 cells (the reference's half-normal
 ``reading_distributions_``). When robot and opponent share a cell the robot sees that instead (every
 reading 101, the "same cell" observation). 4761 states, 5 actions, observations too many to enumerate.
+Both start uniformly at random; the robot knows its own start cell (:meth:`LaserTag.start_belief`, the
+reference's ``InitialBelief``), and as its moves are deterministic it keeps knowing it. Without that (the
+prior :meth:`LaserTag.initial_belief`, over every pair) it must also find itself from the readings.
 
 The reference draws the 8 obstacles at random from its root seed (``RandomMap(7, 11, 8)``); :data:`LASER_TAG_MAP`
 is the map it draws with seed 0 (``despot_laser_tag -r 0``), so that both can play the same games.
@@ -146,6 +149,15 @@ class LaserTag(BatchPOMDP):
         rob, opp = np.divmod(np.arange(nc * nc, dtype=np.int64), nc)
         states = np.column_stack([rob, opp, np.full(nc * nc, -1), np.zeros(nc * nc, dtype=np.int64)])
         return states, np.full(nc * nc, 1.0 / (nc * nc))
+
+    def start_belief(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The belief a game starts from (reference ``InitialBelief``): the robot in its start cell, the
+        opponent in any cell, uniformly weighted."""
+        nc = self.num_cells
+        opp = np.arange(nc, dtype=np.int64)
+        states = np.column_stack([np.full(nc, int(start[COL_ROBOT])), opp, np.full(nc, int(start[COL_LAST_ACTION])),
+                                  np.full(nc, int(start[COL_CLOCK]))])
+        return states, np.full(nc, 1.0 / nc)
 
     def sample_initial_state(self, rng):
         """Robot and opponent cells uniformly at random (reference ``CreateStartState``)."""
