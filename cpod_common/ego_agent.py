@@ -130,7 +130,8 @@ class EgoAgent:
         self.allowed = ego_allowed_speeds(self.route, self.cfg.model.comfort_decel, self.tables.v_ref.shape[1] * GRID)
         self.ego_value = EgoValueTable.build(self.allowed, self.goal_s, self.cfg.model, self.cfg.discount,
                                              self.cfg.search_depth)
-        if self.cfg.occlusion == "hypotheses":  # beyond the paper: plan with the tracker's own switching
+        if self.cfg.occlusion == "hypotheses" and "intention_switch" not in scenario.planner.get("model", {}):
+            # beyond the paper: plan with the tracker's own switching, unless the scenario sets its own
             self.cfg = dataclasses.replace(self.cfg, model=dataclasses.replace(
                 self.cfg.model, intention_switch=self.cfg.belief.switch_prob))
         self.beliefs = BeliefTracker(self.context, self.vehicle_id, self.cfg.belief)

@@ -175,3 +175,16 @@ def test_never_and_always_sharing_plan_the_acceleration_with_one_objective(name,
         seen = dataclasses.replace(ctx, vehicles=tuple(dataclasses.replace(v, cooperative_only=False)
                                                        for v in ctx.vehicles))
         assert pinned_action(ego, seen, ACTIVE, tick) == pinned_action(ego, seen, DEACTIVE, tick), tick
+
+
+def test_hypotheses_plan_with_the_trackers_switching_unless_the_scenario_sets_its_own(single_lane):
+    trial = single_lane.draw(0)
+    ctx = RoadContext.build(single_lane)
+    spec = trial.vehicles["ego"]
+    default = EgoAgent(single_lane, spec, mode="cpod", seed=0, road_context=ctx)
+    assert default.cfg.occlusion == "hypotheses"
+    assert default.cfg.model.intention_switch == default.cfg.belief.switch_prob > 0
+    own = dataclasses.replace(single_lane, planner={"model": {"intention_switch": 0.0}})
+    assert EgoAgent(own, spec, mode="cpod", seed=0, road_context=ctx).cfg.model.intention_switch == 0.0
+    paper = dataclasses.replace(single_lane, planner={"occlusion": "paper"})
+    assert EgoAgent(paper, spec, mode="cpod", seed=0, road_context=ctx).cfg.model.intention_switch == 0.0

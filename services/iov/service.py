@@ -124,7 +124,8 @@ class VehicleNode:
         """Declare ``v2v/rx/<me>/<src>`` for each wanted source, undeclare the others (on demand); never a lost
         source's, nor any with the bridge lost. When that changes the set, ask the bridge for it from ``tick``
         on, in a signed LinkRequest (after the declarations, so the bridge has seen them when it takes it)."""
-        want = set() if BRIDGE_ID in self.lost else set(sources) - set(self.lost)
+        # only connected vehicles have a map to send: a request naming another would be refused whole
+        want = set() if BRIDGE_ID in self.lost else (set(sources) & self.sources) - set(self.lost)
         for src in sorted(set(self.rx_subs) - want):
             self.rx_subs.pop(src).undeclare()
         for src in sorted(want - set(self.rx_subs)):
