@@ -88,11 +88,18 @@ def _gap_on(i, k, S, R, offset, shared, L):
 
 
 @inlined
-def _sight_of(o, k, G, S, R, k1, sight, sight_inv):
-    """:func:`_sees` with ``G[b]``, the gaps from ``o`` to every vehicle along its path, already known."""
+def _in_sight_table(o, k, S, R, sight, sight_inv):
+    """A clear sight line from joint vehicle ``o`` to ``k`` in the table (buildings, range, field of view); a
+    vehicle off the table (an absent hypothesis, parked far away) has none."""
     n = sight.shape[1]
     i, j = np.int64(S[o] * sight_inv), np.int64(S[k] * sight_inv)
-    if i < 0 or j < 0 or i >= n or j >= n or sight[R[o], i, R[k], j] == 0:
+    return 0 <= i < n and 0 <= j < n and sight[R[o], i, R[k], j] != 0
+
+
+@inlined
+def _sight_of(o, k, G, S, R, k1, sight, sight_inv):
+    """:func:`_sees` with ``G[b]``, the gaps from ``o`` to every vehicle along its path, already known."""
+    if not _in_sight_table(o, k, S, R, sight, sight_inv):
         return False
     g = G[k]
     if g < INF:
@@ -104,12 +111,9 @@ def _sight_of(o, k, G, S, R, k1, sight, sight_inv):
 
 @inlined
 def _sees(o, k, S, R, k1, offset, shared, L, sight, sight_inv):
-    """Does joint vehicle ``o`` see ``k``: a clear sight line in the table (buildings, range, field of view),
-    and no other vehicle between them on ``o``'s path (the IOV hides the road right ahead of it)? A vehicle
-    off the table (an absent hypothesis, parked far away) is never seen."""
-    n = sight.shape[1]
-    i, j = np.int64(S[o] * sight_inv), np.int64(S[k] * sight_inv)
-    if i < 0 or j < 0 or i >= n or j >= n or sight[R[o], i, R[k], j] == 0:
+    """Does joint vehicle ``o`` see ``k``: a clear sight line in the table (:func:`_in_sight_table`), and no
+    other vehicle between them on ``o``'s path (the IOV hides the road right ahead of it)?"""
+    if not _in_sight_table(o, k, S, R, sight, sight_inv):
         return False
     g = _gap_on(o, k, S, R, offset, shared, L)
     if g < INF:

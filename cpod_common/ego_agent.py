@@ -193,7 +193,7 @@ class EgoAgent:
         merged = self.extended_map(frame)
         objects = perceived_objects(merged)
         self.beliefs.update(merged)
-        ego_view = self._update_unseen(frame, merged) if self.unseen is not None else None
+        ego_view = self._update_unseen(frame, merged, objects) if self.unseen is not None else None
         self.iov = identify_iov(self.route, self.s, objects, self.context, self.connected, ego_id=self.vehicle_id)
         ctx = self._context(frame, objects, own_ids)
         if self.unseen is not None:
@@ -235,9 +235,9 @@ class EgoAgent:
             return ACTIVE if decelerating or normal < 0.5 else DEACTIVE
         return None
 
-    def _update_unseen(self, frame: SensorFrame, merged: SensingMap):
+    def _update_unseen(self, frame: SensorFrame, merged: SensingMap, merged_objects):
         """The occluded-traffic belief's step: what the ego sees now, and what the IOV saw if its map came in."""
-        own = perceived_objects(frame.map)
+        own = merged_objects if merged is frame.map else perceived_objects(frame.map)
         ego_view = self.unseen.view_of(self.route.id, self.s, own)
         views = [ego_view]
         m = self.last_iov_map
@@ -246,7 +246,7 @@ class EgoAgent:
             view = self.unseen.iov_view(m, perceived_objects(m), self.beliefs.route_belief(m.sender))
             if view is not None:
                 views.append(view)
-        self.unseen.update(self.scenario.sim.decision_period, views)
+        self.unseen.update(self.period, views)
         return ego_view
 
     def _behaviour_weights(self, model: CpodModel, particles, frame: SensorFrame):
@@ -266,8 +266,7 @@ class EgoAgent:
         rng = np.random.default_rng([self.seed, UNSEEN_STREAM, frame.tick])
         seen = {o.id for o in objects}
         extra = self.unseen.vehicles(rng, self.cfg.num_scenarios, self.beliefs, seen, self.s,
-                                     (frame.own.x, frame.own.y), ego_view, self.scenario.sim.decision_period,
-                                     self.cfg.relevance_m)
+                                     (frame.own.x, frame.own.y), ego_view, self.period, self.cfg.relevance_m)
         return dataclasses.replace(ctx, vehicles=ctx.vehicles + tuple(extra), sight=self.unseen.sight)
 
     def _context(self, frame: SensorFrame, objects, own_ids) -> PlanningContext:

@@ -153,7 +153,8 @@ class OccludedTraffic:
                 start = self._on_route(lane, self._route[self.ego_route])
                 near &= start(lane.route_s) > ego_s
             order = np.flatnonzero(near) if own else np.flatnonzero(near)[::-1]
-            lam = lane.intensity()[:, order]  # (4, n) in meeting order
+            intensity = lane.intensity()
+            lam = intensity[:, order]  # (4, n) in meeting order
             cum = np.cumsum(lam.sum(axis=0))
             total = float(cum[-1]) if len(cum) else 0.0
             existence = 1.0 - np.exp(-total)
@@ -163,7 +164,7 @@ class OccludedTraffic:
             where = np.searchsorted(cum, e) if len(cum) else np.zeros(k, dtype=np.int64)
             exists = e < total
             idx = order[np.minimum(where, len(order) - 1)] if len(order) else np.zeros(k, dtype=np.int64)
-            probs = lane.intensity()[:, idx]  # (4, K)
+            probs = intensity[:, idx]  # (4, K)
             probs = probs / np.maximum(probs.sum(axis=0), 1e-300)
             u = rng.random(k)
             intention = np.minimum((u[None, :] > np.cumsum(probs, axis=0)).sum(axis=0), 3)
