@@ -142,7 +142,7 @@ def write_credentials(folder: Path, passwords: dict[str, str]) -> Path:
     ``folder/secrets/<user>.password`` per user (the only file that user's service is given); returns the
     dictionary's path."""
     for user, password in passwords.items():
-        write_private(folder / "secrets" / f"{user}.password", password + "\n")
+        write_private(password_file(folder, user), password + "\n")
     dictionary = folder / "credentials.txt"
     write_private(dictionary, "".join(f"{u}:{pw}\n" for u, pw in passwords.items()))
     return dictionary

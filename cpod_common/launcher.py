@@ -132,10 +132,10 @@ def closed_network(scenario, run_id: str, out: Path, latency_probe: bool = False
     from . import access_control
 
     folder = out / "zenoh"
-    access_control.write_credentials(folder, {u: access_control.new_password()
-                                              for u in access_control.users(scenario)})
+    dictionary = access_control.write_credentials(folder, {u: access_control.new_password()
+                                                           for u in access_control.users(scenario)})
     (port,) = free_ports(1)
-    conf = access_control.router_config(scenario, [f"tcp/127.0.0.1:{port}"], str((folder / "credentials.txt").resolve()),
+    conf = access_control.router_config(scenario, [f"tcp/127.0.0.1:{port}"], str(dictionary.resolve()),
                                         ns=f"cpod/{run_id}", latency_probe=latency_probe)
     config = folder / "router.json5"
     config.write_text(json.dumps(conf, indent=2) + "\n")

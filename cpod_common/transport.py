@@ -44,6 +44,7 @@ from typing import Callable, Iterable
 
 from .command_line import OneLineParser
 from .keys import validate_run_id
+from .roster import BRIDGE
 
 ZENOH_MODES = ("peer", "client", "router")
 DEFAULT_MODE = "client"
@@ -54,7 +55,7 @@ RETRY_S = 0.5  # between two attempts to reach the router [s]
 LEASE_MS = 1000  # transport/link/tx/lease: a silent peer is dropped after this long [ms]
 ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9-]*/[^\s,]+$")
 USER_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")  # a Zenoh user name (the router's dictionary is user:password lines)
-BRIDGE_ID = "v2v_bridge"  # the bridge's identity (cpod_common.roster), and the dst of its per-source uplink reports
+BRIDGE_ID = BRIDGE  # the bridge's identity (cpod_common.roster), and the dst of its per-source uplink reports
 CLOCKS = ("lockstep", "realtime")
 EXIT_USAGE = 2  # bad flags, bad scenario
 EXIT_STARTUP = 3  # the run could not start (peers missing after the startup timeout)

@@ -88,7 +88,6 @@ class VehicleNode:
         self.gate = signing.MapReceiver(self.keyring, args.run_id, scenario.link.max_map_age_s, senders=self.sources)
         self.signer = signing.Signer(self.keyring.private, args.run_id, vid)  # its maps and link requests
         self.roster = roster_of(keys, scenario, self.keyring)
-        self.requested: frozenset = frozenset()  # the sources of the last link request (none sent: none)
         self.request_seq = 0
         self.uplink_report = -1  # newest tick of the bridge's uplink report for this vehicle
         self.reports: set[tuple[str, int]] = set()  # (src, tick) of LinkStats towards this vehicle
@@ -126,16 +125,16 @@ class VehicleNode:
         on, in a signed LinkRequest (after the declarations, so the bridge has seen them when it takes it)."""
         # only connected vehicles have a map to send: a request naming another would be refused whole
         want = set() if BRIDGE_ID in self.lost else (set(sources) & self.sources) - set(self.lost)
+        changed = want != set(self.rx_subs)  # the subscriptions are the last request's sources (none at first)
         for src in sorted(set(self.rx_subs) - want):
             self.rx_subs.pop(src).undeclare()
         for src in sorted(want - set(self.rx_subs)):
             self.rx_subs[src] = self.session.declare_subscriber(
                 self.keys.v2v_rx(self.vid, src), self.inbox.handler("map", lambda s, src=src: (src, payload(s))))
-        if want != self.requested:
+        if changed:
             self.request_seq += 1
             req = LinkRequest(self.vid, self.request_seq, tick * self.scenario.sim.dt, tick, tuple(sorted(want)))
             self.request_pub.put(self.signer.seal(req))
-            self.requested = frozenset(want)
 
     # ------------------------------------------------------------------ events
     def handle(self, ev) -> None:
