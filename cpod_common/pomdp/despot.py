@@ -333,13 +333,14 @@ class Despot:
             lb_particle, acts = direct
             first_actions = np.asarray(acts)[starts]
         else:
-            lb_particle, first_actions = self._rollout(states, sid, counts, starts, depth)
+            lb_particle, first_actions = self._rollout(states, sid, counts, starts, depth, w)
         lower = np.add.reduceat(w * lb_particle, starts) * disc
         weight = np.add.reduceat(w, starts)
         return (np.ascontiguousarray(lower, dtype=np.float64), np.ascontiguousarray(upper, dtype=np.float64),
                 weight, np.ascontiguousarray(first_actions, dtype=np.int64))
 
-    def _rollout(self, states, sid, counts, starts, depth: int) -> tuple[np.ndarray, np.ndarray]:
+    def _rollout(self, states, sid, counts, starts, depth: int, w: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """Batched default-policy rollouts of all particles of several nodes at once.
 
         Particles start grouped by node (consecutive runs of ``counts``);
@@ -356,7 +357,7 @@ class Despot:
         horizon = min(self.config.search_depth - depth, self.config.max_policy_sim_len,
                       model.max_rollout_steps or self.config.max_policy_sim_len)
         groups = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
-        w = self._w[sid]
+        w = self._w.take(sid) if w is None else w  # the particles' weights, when the caller has not gathered them
         # np.take keeps the rows C-ordered (fancy indexing the columns would give a Fortran-ordered copy)
         streams = np.take(self._streams[depth:depth + horizon], sid, axis=1) if horizon > 0 else np.empty((0, n))
         fused = model.rollout(states, groups, w, streams)

@@ -367,6 +367,3 @@ def warm_up() -> None:
     backup(VF, VI, QF, QI, 1, 2, 0.0)
     exploit_blockers(VF, VI, QF, QI, 1, 2, 0.1)
 
-
-if __name__ == "__main__":  # `python -m cpod_common.pomdp.tree_kernels`: compile now (the Makefile does)
-    warm_up()

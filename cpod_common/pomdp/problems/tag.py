@@ -67,19 +67,16 @@ class Tag(BatchPOMDP):
         self.state_dtype = np.int64
         self.tag_reward = tag_reward
         self.floor = floor = TagFloor(TAG_MAP, tag_reward)
-        self.cells, self.num_cells, self._index = floor.cells, floor.num_cells, floor.index
+        self.num_cells = floor.num_cells
         self.same_cell_obs = floor.num_cells
-        self.move, self.opp_prob, self.distance = floor.move, floor.opp_prob, floor.distance
+        self.move, self.opp_prob = floor.move, floor.opp_prob
         self._sp_value = floor.shortest_path_value(discount, tag_reward)  # (rob, opp)
         self.policy = self._mdp_policy()  # (rob * nc + opp,) optimal fully observable action
-        self.rollout_cut = rollout_cut
         self.max_rollout_steps = rollout_cut
         if rollout_cut is None:  # the reference: -1 a step for ever
-            self.patrol_route = None
             self._tail = np.full(self.num_cells**2, -1.0 / (1.0 - discount))
         else:
-            self.patrol_route, self.patrol_value = _patrol_policy(self)  # route (nc,), value (nc * nc,)
-            self._tail = self.patrol_value
+            _, self._tail = _patrol_policy(self)  # the patrol's value (nc * nc,), by (rob, opp)
 
     def _mdp_policy(self) -> np.ndarray:
         """Optimal action of the fully observable problem by value iteration (reference ``MDP`` policy)."""
