@@ -63,6 +63,9 @@ def test_active_shows_what_the_iov_sees_and_deactive_only_what_the_ego_does(cros
     off = m.step(states, action_of(DEACTIVE, CONSTANT), u)
     on = m.step(states, action_of(ACTIVE, CONSTANT), u)
     np.testing.assert_array_equal(on.next_states, off.next_states)
+    # nothing to farm: what ACTIVE buys is an observation; its reward is DEACTIVE's plus R_comm, in every state
+    assert not on.terminal.any()
+    np.testing.assert_allclose(on.rewards - off.rewards, CpodConfig().r_comm)
     there = states[:, 6] < ABSENT_S
     slot = lambda keys: (keys // 2) % 64  # the main-road vehicle's 6 bits of the key (63: not seen)
     assert there.any() and (~there).any()
