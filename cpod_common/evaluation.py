@@ -279,6 +279,19 @@ def run_distributed(scenario: "scenarios.Scenario", mode: str, seed: int, out: P
     return res
 
 
+def interrupted(e: BaseException) -> bool:
+    """Whether ``e`` stands for a Ctrl-C: a KeyboardInterrupt in its chain of causes. A SIGINT that lands while a
+    compiled kernel (numba) runs comes back as ``SystemError: ... returned a result with an exception set``
+    caused by the KeyboardInterrupt; that is a stop, not a failed trial."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def run_task(task: TrialTask, scenario: "scenarios.Scenario | None" = None) -> tuple[dict, dict | None]:
     """One (mode, trial): its CSV row and its trace (None when not kept). Runs in a worker process. The scenario
     is the task's file, unless given (a sweep's grid point, built from the file and its overrides)."""
@@ -292,6 +305,8 @@ def run_task(task: TrialTask, scenario: "scenarios.Scenario | None" = None) -> t
     except EvalError:
         raise
     except Exception as e:  # one line, naming the trial, back to the parent
+        if interrupted(e):
+            raise KeyboardInterrupt from e
         raise EvalError(f"{task.mode} trial {task.trial} (seed {task.seed}): {type(e).__name__}: {e}") from None
 
 

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from cpod_common import scenarios
-from cpod_common.evaluation import (CSV_COLUMNS, EvalConfig, EvalError, bootstrap_mean, initial_state, mean_ci,
-                                     read_csv, summarize, wilson)
+from cpod_common.evaluation import (CSV_COLUMNS, EvalConfig, EvalError, bootstrap_mean, initial_state, interrupted,
+                                     mean_ci, read_csv, summarize, wilson)
 from cpod_common.service_agents import ego_agent_import_error
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -276,3 +276,22 @@ def test_progress_writes_lines_when_not_a_terminal():
     bar.close()
     lines = log.getvalue().splitlines()
     assert [line.split()[1] for line in lines] == ["0/3", "1/3"] and "\r" not in log.getvalue()
+
+
+def test_a_ctrl_c_inside_a_compiled_kernel_is_a_stop_not_a_failed_trial():
+    # numba's dispatcher reports a SIGINT that landed while it ran as a SystemError caused by the KeyboardInterrupt
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as k:
+            raise SystemError("CPUDispatcher(<function rollouts>) returned a result with an exception set") from k
+    except SystemError as e:
+        assert interrupted(e)
+    try:
+        try:
+            raise ValueError("a bad scenario value")
+        except ValueError:
+            raise RuntimeError("the trial failed")  # chained by context, no interrupt anywhere
+    except RuntimeError as e:
+        assert not interrupted(e)
+    assert not interrupted(SystemError("returned a result with an exception set"))
