@@ -1,0 +1,290 @@
+"""The behaviour lock: fixed trials give, to the bit, the decisions and the controls they gave when this test was
+written (issue #17: the package moved into wings, and nothing it computes may change with the move).
+
+Per case, one short in-process lockstep trial (the engine of ``cpod run --in-process``, ``RunLog`` included):
+- every ego decision of the planner modes' T-junction and single-lane trials, under both ``[planner] occlusion``
+  models: the tick, ``a_acc``, ``a_cpod``, DESPOT's root lower and upper bounds (``repr``, so exact) and its
+  trial count;
+- the ``controls_digest`` (every control applied, every tick, hashed) of the trial.
+
+The literals were captured on main at 1a2ccf0 with ``python -m tests.test_behaviour_lock``, which prints them.
+A change of the planner's model that is meant to change its decisions updates them on purpose; a refactoring
+never does.
+"""
+
+import dataclasses
+
+import pytest
+
+from cpod_common import scenarios
+from cpod_common.launcher import RunLog
+from cpod_common.service_agents import make_agents
+from cpod_common.simulation import Simulation
+
+SECONDS = 14.0  # each trial stops here (28 decisions at 2 Hz)
+SEED = 4
+
+
+def trial(scenario_name: str, mode: str, occlusion: str, seconds: float = SECONDS, seed: int = SEED):
+    """(controls_digest, per decision (tick, a_acc, a_cpod, repr(lower), repr(upper), trials))."""
+    sc = scenarios.load(scenario_name)
+    sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, max_time=seconds),
+                             planner={**sc.planner, "occlusion": occlusion})
+    drawn = sc.draw(seed)
+    sim = Simulation(sc, seed, agents=make_agents(sc, drawn, mode, seed), trial=drawn)
+    log = RunLog()
+
+    def on_tick(s, controls):
+        d = getattr(s.agents[s.ego], "last_decision", None)
+        log.tick(s.world.tick - 1, controls, d if d is not None and d.tick == s.world.tick - 1 else None)
+
+    result = sim.run(on_tick)
+    decisions = [(d.tick, d.a_acc, d.a_cpod, repr(d.planner.lower), repr(d.planner.upper), d.planner.trials)
+                 for d in result.decisions]
+    return log.controls_digest, decisions
+
+
+CASES = [("t_junction", "cpod", "hypotheses"), ("t_junction", "cpod", "paper"),
+         ("single_lane", "cpod", "hypotheses"), ("single_lane", "cpod", "paper"),
+         ("t_junction", "cpwo", "hypotheses"), ("t_junction", "cpw", "hypotheses"),
+         ("t_junction", "rule", "hypotheses")]
+
+EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr(upper), trials), ...])
+    ('t_junction', 'cpod', 'hypotheses'): (
+        '296493d15408b82945300207436dafb6f2d5eacd00c234dc47d82c1dfde4f2c2',
+        [
+            (0, 'CONSTANT', 'DEACTIVE', '5.488349661488899', '7.697028546900491', 40),
+            (5, 'CONSTANT', 'DEACTIVE', '5.913128900756674', '7.698168931097488', 40),
+            (10, 'CONSTANT', 'DEACTIVE', '5.955926640510802', '7.676849087087455', 40),
+            (15, 'CONSTANT', 'DEACTIVE', '5.688704878064527', '7.679501093777172', 40),
+            (20, 'CONSTANT', 'DEACTIVE', '5.507334783928177', '7.633049196473243', 40),
+            (25, 'CONSTANT', 'DEACTIVE', '5.436351291975839', '7.638531394285609', 40),
+            (30, 'ACCELERATE', 'DEACTIVE', '5.202420152193371', '7.6166879692304175', 40),
+            (35, 'CONSTANT', 'DEACTIVE', '4.814692391074436', '7.725975147009773', 40),
+            (40, 'CONSTANT', 'DEACTIVE', '4.457322581238584', '7.744273527422189', 40),
+            (45, 'CONSTANT', 'DEACTIVE', '4.600358246765431', '7.776198703646198', 40),
+            (50, 'CONSTANT', 'DEACTIVE', '5.085460762281363', '7.874920670118166', 40),
+            (55, 'ACCELERATE', 'DEACTIVE', '4.640204412113894', '7.896039085837933', 40),
+            (60, 'DECELERATE', 'DEACTIVE', '4.148325136660381', '8.127531105215198', 40),
+            (65, 'ACCELERATE', 'DEACTIVE', '4.8556441602587865', '9.642496715022347', 40),
+            (70, 'CONSTANT', 'DEACTIVE', '1.4103979907000923', '11.574001049779321', 40),
+            (75, 'DECELERATE', 'DEACTIVE', '0.4875103289255338', '10.476210889257013', 40),
+            (80, 'DECELERATE', 'DEACTIVE', '0.2641432435440786', '9.290395558241768', 40),
+            (85, 'CONSTANT', 'DEACTIVE', '0.20396550529133492', '7.837652581999548', 40),
+            (90, 'DECELERATE', 'DEACTIVE', '-0.05496785517231386', '4.6257575244335305', 40),
+            (95, 'CONSTANT', 'DEACTIVE', '0.022878784492377197', '4.650880757797538', 40),
+            (100, 'DECELERATE', 'DEACTIVE', '-0.060903629559427644', '4.254768730343645', 40),
+            (105, 'CONSTANT', 'DEACTIVE', '-0.00876481169642553', '4.263285176657448', 40),
+            (110, 'CONSTANT', 'DEACTIVE', '0.06788674542973296', '4.2573385255654275', 40),
+            (115, 'CONSTANT', 'DEACTIVE', '-0.6385618540968216', '4.025848268812399', 40),
+            (120, 'CONSTANT', 'DEACTIVE', '-0.795060517903545', '3.860612685329619', 40),
+            (125, 'CONSTANT', 'DEACTIVE', '0.04694282706895028', '4.259400537240131', 40),
+            (130, 'CONSTANT', 'DEACTIVE', '0.06974638652028309', '4.300148175968735', 40),
+            (135, 'CONSTANT', 'DEACTIVE', '0.061165602090811975', '4.0435307865273895', 40),
+        ]),
+    ('t_junction', 'cpod', 'paper'): (
+        'a3f392960b8dd6a1252f7874f3834f07dbc70d271f37a6806b6a0e6d79e52f4a',
+        [
+            (0, 'CONSTANT', 'DEACTIVE', '5.708860910815361', '7.697028546900491', 40),
+            (5, 'CONSTANT', 'DEACTIVE', '6.431682347529313', '7.698168931097489', 40),
+            (10, 'CONSTANT', 'DEACTIVE', '6.405316465723627', '7.676849087087459', 40),
+            (15, 'CONSTANT', 'DEACTIVE', '6.317820096142455', '7.679501093777172', 40),
+            (20, 'CONSTANT', 'DEACTIVE', '6.272014380359243', '7.633049196473242', 40),
+            (25, 'CONSTANT', 'DEACTIVE', '6.327266109649001', '7.638531394285608', 40),
+            (30, 'ACCELERATE', 'DEACTIVE', '6.1517595078252985', '7.616687969230419', 40),
+            (35, 'CONSTANT', 'DEACTIVE', '6.2348230336298', '7.725975147009776', 40),
+            (40, 'CONSTANT', 'DEACTIVE', '6.2359278466883925', '7.7442735274221866', 40),
+            (45, 'CONSTANT', 'DEACTIVE', '6.298330266452377', '7.776198703646198', 40),
+            (50, 'CONSTANT', 'DEACTIVE', '6.836955520641164', '7.8749206701181675', 40),
+            (55, 'ACCELERATE', 'DEACTIVE', '6.426454179907291', '7.896039085837933', 40),
+            (60, 'CONSTANT', 'DEACTIVE', '6.754717522273488', '8.1275311052152', 40),
+            (65, 'CONSTANT', 'DEACTIVE', '8.216439451852493', '11.97903396920205', 40),
+            (70, 'CONSTANT', 'ACTIVE', '4.367641027621679', '12.097834719993536', 40),
+            (75, 'DECELERATE', 'ACTIVE', '-402.4467323713185', '-267.4433138987373', 40),
+            (80, 'DECELERATE', 'ACTIVE', '-446.5135125104577', '-446.46868997495875', 40),
+            (85, 'DECELERATE', 'ACTIVE', '-474.95878099543955', '-474.95878099543955', 3),
+            (90, 'DECELERATE', 'ACTIVE', '-500.43524378179796', '-500.43524378179796', 1),
+            (95, 'DECELERATE', 'ACTIVE', '-500.00000000000006', '-500.00000000000006', 1),
+            (100, 'DECELERATE', 'ACTIVE', '-500.00000000000006', '-500.00000000000006', 1),
+            (105, 'DECELERATE', 'ACTIVE', '-500.00000000000006', '-500.00000000000006', 1),
+            (110, 'CONSTANT', 'ACTIVE', '-1.1799523194038946', '4.120127456800729', 40),
+            (115, 'DECELERATE', 'ACTIVE', '-500.00000000000006', '-500.00000000000006', 1),
+            (120, 'DECELERATE', 'ACTIVE', '-500.00000000000006', '-500.00000000000006', 1),
+            (125, 'DECELERATE', 'ACTIVE', '-500.00000000000006', '-500.00000000000006', 1),
+            (130, 'DECELERATE', 'ACTIVE', '-500.00000000000006', '-500.00000000000006', 1),
+            (135, 'CONSTANT', 'ACTIVE', '-1.1727208524878727', '4.0836581280479844', 40),
+        ]),
+    ('single_lane', 'cpod', 'hypotheses'): (
+        '8db88ddaf2927fb7b271e54dc52f8829445f59f51a452afcc8ada7fade427185',
+        [
+            (0, 'ACCELERATE', 'DEACTIVE', '8.909916748842887', '12.71524544885065', 40),
+            (5, 'CONSTANT', 'DEACTIVE', '10.394684857112473', '12.83028033264697', 40),
+            (10, 'CONSTANT', 'DEACTIVE', '10.312411573788161', '12.791154509025255', 40),
+            (15, 'CONSTANT', 'DEACTIVE', '10.154303790341713', '12.801450866584288', 40),
+            (20, 'CONSTANT', 'DEACTIVE', '10.151475091412074', '12.83028033264697', 40),
+            (25, 'CONSTANT', 'DEACTIVE', '9.919038108591604', '12.797322605143457', 40),
+            (30, 'CONSTANT', 'DEACTIVE', '10.036491103749043', '12.795673557054947', 40),
+            (35, 'CONSTANT', 'DEACTIVE', '10.085562871195545', '12.777560376051978', 40),
+            (40, 'ACCELERATE', 'DEACTIVE', '9.857077148652353', '12.731318257393038', 40),
+            (45, 'CONSTANT', 'DEACTIVE', '10.123176030590141', '12.79785606466598', 40),
+            (50, 'CONSTANT', 'DEACTIVE', '10.08241400950928', '12.828162138206372', 40),
+            (55, 'CONSTANT', 'DEACTIVE', '10.102624843896844', '12.830280332646968', 40),
+            (60, 'CONSTANT', 'DEACTIVE', '9.931836163476673', '12.807738634895795', 40),
+            (65, 'CONSTANT', 'DEACTIVE', '10.540455214540756', '12.795022765038714', 40),
+            (70, 'CONSTANT', 'DEACTIVE', '8.771291051835185', '12.772789991057426', 40),
+            (75, 'CONSTANT', 'DEACTIVE', '5.701884379071555', '12.762963261686442', 40),
+            (80, 'CONSTANT', 'DEACTIVE', '9.136899866901393', '12.79235143282521', 40),
+            (85, 'DECELERATE', 'DEACTIVE', '4.433714260782862', '12.762241284541638', 40),
+            (90, 'DECELERATE', 'DEACTIVE', '2.0718968827141375', '11.667812447704307', 40),
+            (95, 'ACCELERATE', 'DEACTIVE', '4.370501351568296', '11.500483402281688', 40),
+            (100, 'DECELERATE', 'DEACTIVE', '-490.3030205777383', '-490.29494403107327', 40),
+            (105, 'DECELERATE', 'DEACTIVE', '-0.2756686646649268', '3.972256180557865', 40),
+            (110, 'DECELERATE', 'DEACTIVE', '-545.8491931575531', '-545.8447240388844', 40),
+            (115, 'DECELERATE', 'DEACTIVE', '1.1108884596901079', '4.800872288062255', 40),
+            (120, 'DECELERATE', 'DEACTIVE', '-0.091971193355816', '3.7282034118303273', 40),
+            (125, 'CONSTANT', 'DEACTIVE', '0.10656160318829076', '3.8737293994215105', 40),
+            (130, 'CONSTANT', 'DEACTIVE', '0.1408275521630256', '4.177525881178388', 40),
+            (135, 'CONSTANT', 'DEACTIVE', '0.038079534947388596', '4.1862613458282505', 40),
+        ]),
+    ('single_lane', 'cpod', 'paper'): (
+        '37b25f2027b6a1b9f15f48e528b525b5c36661e9b5bed5b1700170242f7847d3',
+        [
+            (0, 'ACCELERATE', 'DEACTIVE', '9.71047391118828', '12.71524544885065', 40),
+            (5, 'CONSTANT', 'DEACTIVE', '10.389189059797161', '12.830280332646973', 40),
+            (10, 'CONSTANT', 'DEACTIVE', '10.333872060190787', '12.79115450902526', 40),
+            (15, 'CONSTANT', 'DEACTIVE', '10.47196254329592', '12.801450866584284', 40),
+            (20, 'CONSTANT', 'DEACTIVE', '10.535940582460764', '12.830280332646973', 40),
+            (25, 'CONSTANT', 'DEACTIVE', '10.316297218897727', '12.797322605143458', 40),
+            (30, 'CONSTANT', 'DEACTIVE', '10.441245231810745', '12.795673557054952', 40),
+            (35, 'CONSTANT', 'DEACTIVE', '10.281649223941729', '12.777560376051982', 40),
+            (40, 'ACCELERATE', 'DEACTIVE', '10.236116663095826', '12.73131825739304', 40),
+            (45, 'CONSTANT', 'DEACTIVE', '10.537126673237928', '12.797856064665991', 40),
+            (50, 'CONSTANT', 'DEACTIVE', '10.427636163298406', '12.828162138206368', 40),
+            (55, 'CONSTANT', 'DEACTIVE', '10.29312636203941', '12.830280332646971', 40),
+            (60, 'CONSTANT', 'DEACTIVE', '10.77444036060286', '12.807738634895793', 40),
+            (65, 'CONSTANT', 'DEACTIVE', '10.899368976631202', '12.795022765038718', 40),
+            (70, 'CONSTANT', 'DEACTIVE', '10.425357510730985', '12.772789991057428', 40),
+            (75, 'CONSTANT', 'DEACTIVE', '10.539756438800227', '12.762963261686446', 40),
+            (80, 'CONSTANT', 'DEACTIVE', '10.364926498798878', '12.792351432825216', 40),
+            (85, 'CONSTANT', 'ACTIVE', '9.295236726204493', '12.762241284541643', 40),
+            (90, 'DECELERATE', 'ACTIVE', '2.7536013511526214', '12.79368763058035', 40),
+            (95, 'DECELERATE', 'ACTIVE', '-190.71504242065592', '10.34653836566951', 40),
+            (100, 'DECELERATE', 'ACTIVE', '0.5747072167015262', '11.546783055931975', 40),
+            (105, 'DECELERATE', 'ACTIVE', '-9.586639279492308', '-2.636748985135177', 40),
+            (110, 'DECELERATE', 'ACTIVE', '-505.7785533247394', '-505.5991006201473', 40),
+            (115, 'DECELERATE', 'ACTIVE', '-0.36009352139373346', '5.295437366661456', 40),
+            (120, 'DECELERATE', 'ACTIVE', '-1.205571363083563', '4.077525881178387', 40),
+            (125, 'CONSTANT', 'ACTIVE', '-0.18525000000000005', '4.397395664398302', 40),
+            (130, 'CONSTANT', 'ACTIVE', '0.0', '4.397395664398302', 40),
+            (135, 'CONSTANT', 'ACTIVE', '-0.027350567602637866', '4.40589368903652', 40),
+        ]),
+    ('t_junction', 'cpwo', 'hypotheses'): (
+        '296493d15408b82945300207436dafb6f2d5eacd00c234dc47d82c1dfde4f2c2',
+        [
+            (0, 'CONSTANT', 'DEACTIVE', '5.488349661488899', '7.697028546900491', 40),
+            (5, 'CONSTANT', 'DEACTIVE', '5.913128900756674', '7.698168931097488', 40),
+            (10, 'CONSTANT', 'DEACTIVE', '5.955926640510802', '7.676849087087455', 40),
+            (15, 'CONSTANT', 'DEACTIVE', '5.6928124431593865', '7.679501093777172', 40),
+            (20, 'CONSTANT', 'DEACTIVE', '5.507334783928177', '7.633049196473243', 40),
+            (25, 'CONSTANT', 'DEACTIVE', '5.437058161685418', '7.638531394285609', 40),
+            (30, 'ACCELERATE', 'DEACTIVE', '5.202420152193371', '7.6166879692304175', 40),
+            (35, 'CONSTANT', 'DEACTIVE', '4.814692391074436', '7.725975147009773', 40),
+            (40, 'CONSTANT', 'DEACTIVE', '4.457832585709103', '7.744273527422189', 40),
+            (45, 'CONSTANT', 'DEACTIVE', '4.610989544353551', '7.776198703646198', 40),
+            (50, 'CONSTANT', 'DEACTIVE', '5.08151173379015', '7.874920670118166', 40),
+            (55, 'ACCELERATE', 'DEACTIVE', '4.640204412113894', '7.896039085837933', 40),
+            (60, 'DECELERATE', 'DEACTIVE', '4.148325136660381', '8.127531105215198', 40),
+            (65, 'ACCELERATE', 'DEACTIVE', '4.8556441602587865', '9.642496715022347', 40),
+            (70, 'CONSTANT', 'DEACTIVE', '1.4103979907000923', '10.85286404879264', 40),
+            (75, 'DECELERATE', 'DEACTIVE', '0.5118123040485011', '5.918663625932705', 40),
+            (80, 'DECELERATE', 'DEACTIVE', '0.26623067725112837', '4.649700777531023', 40),
+            (85, 'CONSTANT', 'DEACTIVE', '0.26506879466812655', '4.294442688726634', 40),
+            (90, 'DECELERATE', 'DEACTIVE', '-0.05496785517231386', '3.7111766374871094', 40),
+            (95, 'CONSTANT', 'DEACTIVE', '0.03514077327377838', '4.063755504705071', 40),
+            (100, 'DECELERATE', 'DEACTIVE', '-0.060903629559427644', '3.92348439226493', 40),
+            (105, 'CONSTANT', 'DEACTIVE', '-0.00876481169642553', '3.8596351322647924', 40),
+            (110, 'CONSTANT', 'DEACTIVE', '0.06788674542973296', '3.9242191228656864', 40),
+            (115, 'CONSTANT', 'DEACTIVE', '-0.4818932274723857', '3.6967684261692337', 40),
+            (120, 'CONSTANT', 'DEACTIVE', '-0.6695364464863105', '3.4845057428373316', 40),
+            (125, 'CONSTANT', 'DEACTIVE', '0.04694282706895028', '3.769870898819831', 40),
+            (130, 'CONSTANT', 'DEACTIVE', '0.06974638652028309', '3.740207260275628', 40),
+            (135, 'CONSTANT', 'DEACTIVE', '0.06116560209081199', '3.661465588640084', 40),
+        ]),
+    ('t_junction', 'cpw', 'hypotheses'): (
+        'd47a45f56dab338bbda0cc06340d438916ee6060a3e33061bd4fd15111d98e88',
+        [
+            (0, 'CONSTANT', 'ACTIVE', '5.488349661488899', '7.697028546900491', 40),
+            (5, 'CONSTANT', 'ACTIVE', '5.888402011634332', '7.698168931097488', 40),
+            (10, 'CONSTANT', 'ACTIVE', '5.882378676577721', '7.676849087087455', 40),
+            (15, 'CONSTANT', 'ACTIVE', '5.730902694543926', '7.679501093777172', 40),
+            (20, 'CONSTANT', 'ACTIVE', '5.465109341690033', '7.633049196473243', 40),
+            (25, 'CONSTANT', 'ACTIVE', '5.391657566772867', '7.638531394285609', 40),
+            (30, 'ACCELERATE', 'ACTIVE', '5.181919939589119', '7.6166879692304175', 40),
+            (35, 'CONSTANT', 'ACTIVE', '4.795271902833274', '7.725975147009773', 40),
+            (40, 'CONSTANT', 'ACTIVE', '4.611981800674605', '7.744273527422187', 40),
+            (45, 'CONSTANT', 'ACTIVE', '4.6886537274757965', '7.776198703646199', 40),
+            (50, 'CONSTANT', 'ACTIVE', '4.620056691006159', '7.874920670118164', 40),
+            (55, 'ACCELERATE', 'ACTIVE', '4.684057203053013', '7.896039085837935', 40),
+            (60, 'CONSTANT', 'ACTIVE', '4.95316966730728', '8.127531105215196', 40),
+            (65, 'DECELERATE', 'ACTIVE', '1.2554475085966088', '11.507779679797475', 40),
+            (70, 'CONSTANT', 'ACTIVE', '1.1260514765900964', '10.492687153891', 40),
+            (75, 'CONSTANT', 'ACTIVE', '0.6445848632521315', '7.958608585439881', 40),
+            (80, 'DECELERATE', 'ACTIVE', '0.15291357616246556', '3.9271937129736916', 40),
+            (85, 'DECELERATE', 'ACTIVE', '-0.027127602401868477', '4.02597405246521', 40),
+            (90, 'DECELERATE', 'ACTIVE', '-0.09192921358289513', '3.711667052209863', 40),
+            (95, 'CONSTANT', 'ACTIVE', '-0.7705088308587097', '3.8443859862970218', 40),
+            (100, 'CONSTANT', 'ACTIVE', '0.032260423067030905', '4.04885342586303', 40),
+            (105, 'CONSTANT', 'ACTIVE', '0.04275823400994798', '3.9365672640572082', 40),
+            (110, 'CONSTANT', 'ACTIVE', '0.03205464273998934', '3.953598881207102', 40),
+            (115, 'CONSTANT', 'ACTIVE', '0.03527732781079147', '3.9699538216961283', 40),
+            (120, 'CONSTANT', 'ACTIVE', '-0.7341452320348758', '3.725340266195368', 40),
+            (125, 'CONSTANT', 'ACTIVE', '0.11200728897098558', '4.1123713299660825', 40),
+            (130, 'CONSTANT', 'ACTIVE', '0.05820042235580055', '3.762312067190005', 40),
+            (135, 'CONSTANT', 'ACTIVE', '0.06522361366122789', '4.044477417725165', 40),
+        ]),
+    ('t_junction', 'rule', 'hypotheses'): (
+        '296493d15408b82945300207436dafb6f2d5eacd00c234dc47d82c1dfde4f2c2',
+        [
+            (0, 'CONSTANT', 'DEACTIVE', '5.488349661488899', '7.697028546900491', 40),
+            (5, 'CONSTANT', 'DEACTIVE', '5.913128900756674', '7.698168931097488', 40),
+            (10, 'CONSTANT', 'DEACTIVE', '5.955926640510802', '7.676849087087455', 40),
+            (15, 'CONSTANT', 'DEACTIVE', '5.6928124431593865', '7.679501093777172', 40),
+            (20, 'CONSTANT', 'DEACTIVE', '5.507334783928177', '7.633049196473243', 40),
+            (25, 'CONSTANT', 'DEACTIVE', '5.437058161685418', '7.638531394285609', 40),
+            (30, 'ACCELERATE', 'ACTIVE', '5.247340838759196', '7.6166879692304175', 40),
+            (35, 'CONSTANT', 'DEACTIVE', '4.801614164346044', '7.725975147009773', 40),
+            (40, 'CONSTANT', 'DEACTIVE', '4.457832585709103', '7.744273527422189', 40),
+            (45, 'CONSTANT', 'DEACTIVE', '4.610989544353551', '7.776198703646198', 40),
+            (50, 'CONSTANT', 'DEACTIVE', '5.08151173379015', '7.874920670118166', 40),
+            (55, 'ACCELERATE', 'DEACTIVE', '4.640204412113894', '7.896039085837933', 40),
+            (60, 'DECELERATE', 'DEACTIVE', '4.148325136660381', '8.127531105215198', 40),
+            (65, 'ACCELERATE', 'ACTIVE', '5.585522814565872', '9.642496715022347', 40),
+            (70, 'CONSTANT', 'ACTIVE', '1.175257526311538', '10.888312743748992', 40),
+            (75, 'DECELERATE', 'ACTIVE', '0.504691733490748', '7.6084542832390145', 40),
+            (80, 'DECELERATE', 'ACTIVE', '0.1935085805733737', '6.040252462436522', 40),
+            (85, 'CONSTANT', 'ACTIVE', '0.15973591848262675', '5.509845440415607', 40),
+            (90, 'DECELERATE', 'ACTIVE', '-0.07437422149883531', '4.021150063483152', 40),
+            (95, 'CONSTANT', 'ACTIVE', '0.031554934611424314', '3.903358082975417', 40),
+            (100, 'DECELERATE', 'ACTIVE', '-0.07203326264375337', '3.8418184931506887', 40),
+            (105, 'CONSTANT', 'ACTIVE', '0.02514247035094927', '4.0511149491645995', 40),
+            (110, 'CONSTANT', 'ACTIVE', '0.033907033306040765', '3.9895617728490906', 40),
+            (115, 'CONSTANT', 'ACTIVE', '-0.45933566186872754', '3.8865404350852453', 40),
+            (120, 'CONSTANT', 'ACTIVE', '-0.6371365316045561', '3.6591174846100665', 40),
+            (125, 'CONSTANT', 'ACTIVE', '0.0735033081843595', '4.0464305103781255', 40),
+            (130, 'CONSTANT', 'ACTIVE', '0.08450624187855812', '4.0901844806879835', 40),
+            (135, 'CONSTANT', 'ACTIVE', '0.06420022414747355', '4.0435307865273895', 40),
+        ]),
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
+def test_the_trial_decides_and_drives_as_it_did(case):
+    digest, decisions = trial(*case)
+    want_digest, want_decisions = EXPECTED[case]
+    assert decisions == want_decisions
+    assert digest == want_digest
+
+
+if __name__ == "__main__":
+    for case in CASES:
+        print(f"    {case!r}: {trial(*case)!r},")
