@@ -12,7 +12,7 @@ COPY services ./services
 COPY benchmarks ./benchmarks
 COPY scenarios ./scenarios
 # a normal install: the scenarios travel inside the package (cpod_common/scenario_files)
-RUN pip install . && python -m cpod_common.cpod_kernels && python -m cpod_common.pomdp  # compile the planner's and the solver's kernels into the image
+RUN pip install . && python -m cpod_common.planning.cpod_kernels && python -m cpod_common.planning.pomdp  # compile the planner's and the solver's kernels into the image
 
 # results land here; mount ./runs over it
 VOLUME ["/app/runs"]

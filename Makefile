@@ -12,8 +12,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[dev,plots,dask]"
-	$(PY) -m cpod_common.cpod_kernels  # compile the planner's kernels once (~15 s), into numba's cache
-	$(PY) -m cpod_common.pomdp  # and the DESPOT solver's and its benchmark problems' (~15 s)
+	$(PY) -m cpod_common.planning.cpod_kernels  # compile the planner's kernels once (~15 s), into numba's cache
+	$(PY) -m cpod_common.planning.pomdp  # and the DESPOT solver's and its benchmark problems' (~15 s)
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -36,7 +36,7 @@ screenshot: $(STAMP)
 	@ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || { echo "make screenshot: Mesa's software Vulkan is missing: sudo apt-get install mesa-vulkan-drivers" >&2; exit 1; }
 	@$(PY) -c "import pyarrow" 2>/dev/null || { echo "make screenshot: pyarrow is missing: $(PY) -m pip install pyarrow" >&2; exit 1; }
 	$(VENV)/bin/cpod run --scenario t_junction --ego-mode cpod --seed 0 --out $(SHOT_RUN) --run-id screenshot --quiet
-	$(PY) -m cpod_common.recording screenshot $(SHOT_RUN) $(SHOT_PNG)
+	$(PY) -m cpod_common.runner.recording screenshot $(SHOT_RUN) $(SHOT_PNG)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

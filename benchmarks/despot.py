@@ -30,9 +30,9 @@ import time
 
 import numpy as np
 
-from cpod_common.pomdp.belief import ParticleBelief
-from cpod_common.pomdp.despot import Despot, DespotConfig
-from cpod_common.pomdp.model import BatchPOMDP
+from cpod_common.planning.pomdp.belief import ParticleBelief
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig
+from cpod_common.planning.pomdp.model import BatchPOMDP
 
 from . import start_states
 
@@ -50,18 +50,18 @@ REFERENCE_TRIALS_PER_CPU_SECOND = {"rocksample(7,8)": 704.0, "rocksample(11,11)"
 def make_model(args: argparse.Namespace) -> tuple[BatchPOMDP, float]:
     """Model and its reference pruning constant lambda."""
     if args.problem == "tiger":
-        from cpod_common.pomdp.problems.tiger import Tiger
+        from cpod_common.planning.pomdp.problems.tiger import Tiger
 
         return Tiger(), 0.0
     if args.problem == "rocksample":
-        from cpod_common.pomdp.problems.rocksample import RockSample
+        from cpod_common.planning.pomdp.problems.rocksample import RockSample
 
         return RockSample(args.size, args.rocks), 0.0
     if args.problem == "lasertag":
-        from cpod_common.pomdp.problems.laser_tag import LASER_TAG_PRUNING_CONSTANT, LaserTag
+        from cpod_common.planning.pomdp.problems.laser_tag import LASER_TAG_PRUNING_CONSTANT, LaserTag
 
         return LaserTag(), LASER_TAG_PRUNING_CONSTANT
-    from cpod_common.pomdp.problems.tag import TAG_PRUNING_CONSTANT, Tag
+    from cpod_common.planning.pomdp.problems.tag import TAG_PRUNING_CONSTANT, Tag
 
     return Tag(rollout_cut=args.tag_rollout_cut), TAG_PRUNING_CONSTANT
 

@@ -18,9 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from cpod_common import scenarios
-from cpod_common.launcher import Launcher, local_services
-from cpod_common.service_agents import ego_agent_import_error
+from cpod_common.world import scenarios
+from cpod_common.runner.launcher import Launcher, local_services
+from cpod_common.runner.service_agents import ego_agent_import_error
 
 GOAL_RTF = 10.0
 

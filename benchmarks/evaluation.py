@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from cpod_common import scenarios
-from cpod_common.evaluation import DEFAULT_MODES, EvalConfig, evaluate, parse_modes, planner_budget
+from cpod_common.world import scenarios
+from cpod_common.runner.evaluation import DEFAULT_MODES, EvalConfig, evaluate, parse_modes, planner_budget
 
 GOAL_S = 600.0  # 100 trials × 4 modes [s]
 GOAL_TRIALS = 100 * 4

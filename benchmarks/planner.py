@@ -20,11 +20,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from cpod_common import scenarios
-from cpod_common.ego_agent import OCCLUSION, EgoAgent, PlannerConfig
-from cpod_common.evaluation import mean_ci
-from cpod_common.road_context import RoadContext
-from cpod_common.simulation import Simulation, default_agents
+from cpod_common.world import scenarios
+from cpod_common.planning.ego_agent import EgoAgent
+from cpod_common.planning.planner_config import OCCLUSION, PlannerConfig
+from cpod_common.runner.evaluation import mean_ci
+from cpod_common.planning.road_context import RoadContext
+from cpod_common.runner.simulation import Simulation, default_agents
 
 BUDGETS = (0.05, 0.1, 0.2, 0.4)  # [s]
 

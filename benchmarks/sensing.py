@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from cpod_common.sensing import Fleet, Occluders, SensorConfig, sense
+from cpod_common.world.sensing import Fleet, Occluders, SensorConfig, sense
 
 PITCH_M = 100.0  # street centreline spacing [m]
 STREET_HALF_WIDTH_M = 6.0  # half the carriageway [m]

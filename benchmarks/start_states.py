@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cpod_common.pomdp.model import BatchPOMDP
-from cpod_common.pomdp.problems import LaserTag, RockSample, Tag, Tiger
+from cpod_common.planning.pomdp.model import BatchPOMDP
+from cpod_common.planning.pomdp.problems import LaserTag, RockSample, Tag, Tiger
 
 HEADER = "# cpod start states: "
 

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cpod_common.sweep import SweepConfig, run_sweep
+from cpod_common.runner.sweep import SweepConfig, run_sweep
 
 VARIES = ("vehicles.hidden.speed_mps=9:10:2", "buildings.corner_sw.setback_m=0:2:2")
 GOAL_SHARE = 0.05

@@ -1,7 +1,8 @@
 import pytest
 
-from cpod_common import cpod_kernels, scenarios
-from cpod_common.pomdp import tree_kernels
+from cpod_common.planning import cpod_kernels
+from cpod_common.world import scenarios
+from cpod_common.planning.pomdp import tree_kernels
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -46,7 +47,7 @@ def sweep_cli(*args, timeout=300, popen=False):
     root = Path(__file__).resolve().parents[1]
     env = {k: v for k, v in os.environ.items() if not k.startswith("CPOD_")}
     env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
-    cmd = [sys.executable, "-m", "cpod_common.sweep_cli", *args]
+    cmd = [sys.executable, "-m", "cpod_common.runner.sweep_cli", *args]
     if popen:
         return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root, env=env)
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=root, env=env)

@@ -1,11 +1,13 @@
-"""The run's users and access-control list (cpod_common.access_control), no router: what Zenoh reads back, the
+"""The run's users and access-control list (cpod_common.runner.access_control), no router: what Zenoh reads back, the
 deployment's file, and who may declare which liveliness token."""
 
 import json
 
 import zenoh
 
-from cpod_common import access_control, roster, scenarios
+from cpod_common.runner import access_control
+from cpod_common.wire import roster
+from cpod_common.world import scenarios
 
 SCENARIO = scenarios.load("t_junction")
 
@@ -19,10 +21,10 @@ def without_nones(v):
 
 
 def test_the_deployment_file_is_the_generated_one():
-    """deploy/zenoh/router.json5 is written by `python -m cpod_common.access_control`: never edited apart."""
+    """deploy/zenoh/router.json5 is written by `python -m cpod_common.runner.access_control`: never edited apart."""
     assert access_control.DEPLOY_FILE.read_text() == access_control.render_json5(SCENARIO), (
-        "deploy/zenoh/router.json5 differs from cpod_common/access_control.py: run "
-        "`python -m cpod_common.access_control`")
+        "deploy/zenoh/router.json5 differs from cpod_common/runner/access_control.py: run "
+        "`python -m cpod_common.runner.access_control`")
     conf = zenoh.Config.from_file(str(access_control.DEPLOY_FILE))
     assert without_nones(json.loads(conf.get_json("access_control"))) == access_control.access_control(SCENARIO)
 

@@ -16,10 +16,10 @@ import dataclasses
 
 import pytest
 
-from cpod_common import scenarios
-from cpod_common.launcher import RunLog
-from cpod_common.service_agents import make_agents
-from cpod_common.simulation import Simulation
+from cpod_common.world import scenarios
+from cpod_common.runner.launcher import RunLog
+from cpod_common.runner.service_agents import make_agents
+from cpod_common.runner.simulation import Simulation
 
 SECONDS = 14.0  # each trial stops here (28 decisions at 2 Hz)
 SEED = 4

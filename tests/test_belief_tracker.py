@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from cpod_common.belief_tracker import (BeliefConfig, BeliefTracker, SpeedObservation, intention_log_likelihood,
+from cpod_common.planning.belief_tracker import (BeliefConfig, BeliefTracker, SpeedObservation, intention_log_likelihood,
                                         transition_matrix)
-from cpod_common.intention import Intention
-from cpod_common.road_context import RoadContext
-from cpod_common.world import World
+from cpod_common.world.intention import Intention
+from cpod_common.planning.road_context import RoadContext
+from cpod_common.world.truth import World
 
 DT = 0.5  # the ego's decision period [s]
 SENSOR_SIGMA = 0.2  # the scenario's speed noise [m/s]

@@ -6,7 +6,7 @@ import sys
 
 
 def cpod(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "cpod_common.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "cpod_common.runner.cli", *args], capture_output=True, text=True,
                           timeout=120, cwd=cwd)
 
 
@@ -18,7 +18,7 @@ def test_scenarios_lists_both():
 
 def test_run_prints_a_line_per_second_and_writes_results(tmp_path):
     # the paper's occlusion model, whose cpod shares the IOV's map for a while on this seed
-    from cpod_common import scenarios
+    from cpod_common.world import scenarios
     paper = tmp_path / "t_junction.toml"
     paper.write_text(scenarios.resolve("t_junction").read_text() + '\n[planner]\nocclusion = "paper"\n')
     r = cpod("run", "--scenario", str(paper), "--seed", "3", "--out", str(tmp_path / "out"))

@@ -7,8 +7,9 @@ import sys
 
 import pytest
 
-from cpod_common import cli, router
-from cpod_common.versions import cpod_version
+from cpod_common.runner import cli
+from cpod_common.wire import router
+from cpod_common.runner.versions import cpod_version
 from services.ego.service import build_parser as ego_parser
 from services.iov.service import build_parser as iov_parser
 from services.v2v_bridge.service import build_parser as bridge_parser
@@ -16,7 +17,7 @@ from services.world.service import build_parser as world_parser
 
 
 def cpod(*args):
-    return subprocess.run([sys.executable, "-m", "cpod_common.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "cpod_common.runner.cli", *args], capture_output=True, text=True,
                           timeout=120)
 
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from cpod_common import cpod_kernels as kernels
+from cpod_common.planning import cpod_kernels as kernels
 
 
 def test_twins_are_particles_with_the_same_bits_and_the_same_streams():

@@ -4,10 +4,10 @@ that ACTIVE buys, crashes, bounds, pinned CPoD modes, and CPoD reward terms that
 import numpy as np
 import pytest
 
-from cpod_common.cpod_model import (ACCELERATE, ACTIVE, CONSTANT, DEACTIVE, DECELERATE, CpodConfig, CpodModel,
+from cpod_common.planning.cpod_model import (ACCELERATE, ACTIVE, CONSTANT, DEACTIVE, DECELERATE, CpodConfig, CpodModel,
                                     EgoValueTable, ModelVehicle, PlanningContext, RouteTables, action_of)
-from cpod_common.ego_agent import ego_allowed_speeds
-from cpod_common.road_context import RoadContext
+from cpod_common.planning.ego_agent import ego_allowed_speeds
+from cpod_common.planning.road_context import RoadContext
 
 NORMAL = (0.0, 0.0, 1.0, 0.0)
 
@@ -129,7 +129,7 @@ def test_in_the_horizon_active_costs_r_comm_alone_in_every_state(setting):
 def test_the_weights_of_r_intention_and_r_ttc_change_nothing_but_the_decision_taken_now(setting):
     from dataclasses import replace
 
-    from cpod_common.pomdp.despot import Despot, DespotConfig, tree_signature
+    from cpod_common.planning.pomdp.despot import Despot, DespotConfig, tree_signature
 
     vehicles = [("iov", "minor_to_east", 100.0, 3.0, (0.4, 0.3, 0.3, 0.0), False),
                 ("hidden", "main_east", 130.0, 9.5, (0.25, 0.25, 0.25, 0.25), True)]
@@ -179,7 +179,7 @@ def test_the_compiled_rollout_equals_the_solvers_generic_rollout(setting, pinned
     observation splits and terminal stops included; also where the batch holds the same scenarios twice in
     other groups (as the ACTIVE and DEACTIVE children of one acceleration do), whose twins the kernel steps
     once for as long as their groups' votes agree."""
-    from cpod_common.pomdp.despot import Despot, DespotConfig
+    from cpod_common.planning.pomdp.despot import Despot, DespotConfig
 
     m = make_model(setting, [("iov", "minor_to_east", 100.0, 6.0, (0.25, 0.25, 0.25, 0.25), False),
                              ("hidden", "main_east", 110.0, 9.0, (0.25, 0.25, 0.25, 0.25), True)],
@@ -208,8 +208,8 @@ def test_the_compiled_rollout_equals_the_solvers_generic_rollout(setting, pinned
 def test_a_decision_runs_the_one_compiled_version_that_warm_up_makes(setting):
     """Every kernel call goes through the model's C-contiguous conversions, so a search compiles nothing new:
     a second version compiled mid-run would stall the ego's first decision for seconds."""
-    from cpod_common import cpod_kernels as kernels
-    from cpod_common.pomdp.despot import Despot, DespotConfig
+    from cpod_common.planning import cpod_kernels as kernels
+    from cpod_common.planning.pomdp.despot import Despot, DespotConfig
 
     kernels.warm_up()
     m = make_model(setting, [("iov", "minor_to_east", 100.0, 6.0, (0.25, 0.25, 0.25, 0.25), False),

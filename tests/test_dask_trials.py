@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from cpod_common.service_agents import ego_agent_import_error
+from cpod_common.runner.service_agents import ego_agent_import_error
 from tests.conftest import SWEEP_CSVS, sweep_argv, sweep_cli
 
 distributed = pytest.importorskip("distributed", reason="cpod[dask] is not installed")

@@ -4,9 +4,9 @@ import dataclasses
 
 import pytest
 
-from cpod_common.intention import Intention
-from cpod_common.scenarios import Trial
-from cpod_common.simulation import Simulation
+from cpod_common.world.intention import Intention
+from cpod_common.world.scenarios import Trial
+from cpod_common.runner.simulation import Simulation
 
 
 def run_with(scenario, seed, **intentions):

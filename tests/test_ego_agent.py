@@ -5,13 +5,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cpod_common import scenarios
-from cpod_common.cpod_model import ACTIVE, DEACTIVE, CpodModel
-from cpod_common.ego_agent import EgoAgent, PlannerConfig
-from cpod_common.pomdp.despot import Despot, DespotConfig
-from cpod_common.intention import Intention
-from cpod_common.road_context import RoadContext
-from cpod_common.simulation import Simulation, default_agents
+from cpod_common.world import scenarios
+from cpod_common.planning.cpod_model import ACTIVE, DEACTIVE, CpodModel
+from cpod_common.planning.ego_agent import EgoAgent
+from cpod_common.planning.planner_config import PlannerConfig
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig
+from cpod_common.world.intention import Intention
+from cpod_common.planning.road_context import RoadContext
+from cpod_common.runner.simulation import Simulation, default_agents
 
 STEADY = """
 name = "steady_following"

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from cpod_common import scenarios
-from cpod_common.evaluation import (CSV_COLUMNS, EvalConfig, EvalError, bootstrap_mean, initial_state, interrupted,
+from cpod_common.world import scenarios
+from cpod_common.runner.evaluation import (CSV_COLUMNS, EvalConfig, EvalError, bootstrap_mean, initial_state, interrupted,
                                      mean_ci, read_csv, summarize, wilson)
-from cpod_common.service_agents import ego_agent_import_error
+from cpod_common.runner.service_agents import ego_agent_import_error
 
 ROOT = Path(__file__).resolve().parents[1]
 MODES = ("cpod", "cpwo", "cpw", "rule")
@@ -37,7 +37,7 @@ def small_scenario(folder: Path, max_time_s: float = 9.0) -> Path:
 def eval_cli(*args, timeout=240) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if not k.startswith("CPOD_")}
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "cpod_common.eval_cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "cpod_common.runner.eval_cli", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT, env=env)
 
 
@@ -200,7 +200,7 @@ def test_distributed_equals_in_process(three_trials, small, tmp_path):
     (["--occlusion", "paper", "--distributed"], "with --distributed, set [planner] occlusion"),
 ])
 def test_bad_arguments_exit_nonzero_with_one_line(args, reason, tmp_path, capsys):
-    from cpod_common import eval_cli as cli
+    from cpod_common.runner import eval_cli as cli
 
     try:
         code = cli.main(["eval", "--out", str(tmp_path / "x"), *args])
@@ -228,7 +228,7 @@ def test_config_validation_raises():
 def test_progress_bar_line():
     import io
 
-    from cpod_common.evaluation import Progress
+    from cpod_common.runner.evaluation import Progress
 
     buf = io.StringIO()
     bar = Progress(4, enabled=True, stream=buf, width=8, tty=True)
@@ -267,7 +267,7 @@ def test_wilson_shares_of_trials():
 def test_progress_writes_lines_when_not_a_terminal():
     import io
 
-    from cpod_common.evaluation import Progress
+    from cpod_common.runner.evaluation import Progress
 
     log = io.StringIO()
     bar = Progress(3, enabled=True, stream=log, tty=False, every_s=3600)

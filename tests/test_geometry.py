@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from cpod_common.geometry import Pose2, box_corners, boxes_overlap, otimes, relative_pose, to_frame, transform_points, wrap_angle
+from cpod_common.world.geometry import Pose2, box_corners, boxes_overlap, otimes, relative_pose, to_frame, transform_points, wrap_angle
 
 coord = st.floats(-1e3, 1e3, allow_nan=False)
 angle = st.floats(-10.0, 10.0, allow_nan=False)
@@ -53,7 +53,7 @@ def test_box_overlap():
 
 
 def test_an_inset_moves_every_wall_inward_and_refuses_to_turn_one_around():
-    from cpod_common.geometry import inset_polygon
+    from cpod_common.world.geometry import inset_polygon
 
     square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4.0]])
     for poly in (square, square[::-1]):  # either winding

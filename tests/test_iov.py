@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from cpod_common.iov import identify_iov
-from cpod_common.vehicle_agent import perceived_objects
-from cpod_common.world import World
+from cpod_common.planning.iov import identify_iov
+from cpod_common.world.perception import perceived_objects
+from cpod_common.world.truth import World
 
 EGO_ROUTE = "minor_to_east"
 

@@ -6,7 +6,7 @@ import pytest
 import zenoh
 from hypothesis import given, settings, strategies as st
 
-from cpod_common.keys import Keys, validate_id, validate_run_id
+from cpod_common.wire.keys import Keys, validate_id, validate_run_id
 
 K = Keys("run42")
 

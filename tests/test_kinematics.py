@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from cpod_common.kinematics import CarState, PurePursuit, step_car
+from cpod_common.world.kinematics import CarState, PurePursuit, step_car
 
 
 def test_straight_and_braking_to_a_stop():

@@ -2,8 +2,8 @@
 
 import pytest
 
-from cpod_common.link_model import Link, bytes_per_tick, delay_ticks, link_rng
-from cpod_common.scenarios import LinkSpec
+from cpod_common.world.link_model import Link, bytes_per_tick, delay_ticks, link_rng
+from cpod_common.world.scenarios import LinkSpec
 
 DT = 0.1
 

@@ -3,8 +3,9 @@ only by its receiver's signed request, from the tick the request names, and a ba
 
 import pytest
 
-from cpod_common import roster, scenarios, signing
-from cpod_common.messages import LinkRequest, SensingMap, SensorSpec
+from cpod_common.wire import roster, signing
+from cpod_common.world import scenarios
+from cpod_common.wire.messages import LinkRequest, SensingMap, SensorSpec
 from services.v2v_bridge.service import LinkRequests
 
 SCENARIO = scenarios.load("t_junction")
@@ -69,7 +70,7 @@ def _own_map_request(rings) -> bytes:
     """A request of the ego for its own map, signed: the LinkRequest check refuses it when decoded."""
     import msgpack
 
-    from cpod_common.messages import encode
+    from cpod_common.wire.messages import encode
 
     body = encode(LinkRequest("ego", 4, 0.6, 6, ("iov",)))
     wire = msgpack.unpackb(body, raw=False)

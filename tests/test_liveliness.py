@@ -1,11 +1,12 @@
-"""Liveliness tokens that prove their owner (cpod_common.liveliness), no Zenoh: only a service of the run, with
+"""Liveliness tokens that prove their owner (cpod_common.wire.liveliness), no Zenoh: only a service of the run, with
 its own key, names a token that a watcher counts."""
 
 import pytest
 
-from cpod_common import roster, scenarios, signing
-from cpod_common.keys import Keys
-from cpod_common.liveliness import ForgedToken, Roster, token_key, token_proof
+from cpod_common.wire import roster, signing
+from cpod_common.world import scenarios
+from cpod_common.wire.keys import Keys
+from cpod_common.wire.liveliness import ForgedToken, Roster, token_key, token_proof
 
 SCENARIO = scenarios.load("t_junction")
 KEYS = Keys("run1")

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from cpod_common import messages as m
-from cpod_common.messages import (
+from cpod_common.wire import messages as m
+from cpod_common.wire.messages import (
     ACC_ACTIONS, CPOD_ACTIONS, INTENTIONS, MAX_ITEMS, MAX_PAYLOAD, SCHEMA_VERSION,
     Control, Decision, GroundTruth, LinkRequest, LinkStats, MessageError, ObjectState, OwnState,
     PlannerStats, RunManifest, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth,

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from cpod_common.metrics import braking_clearance
+from cpod_common.runner.metrics import braking_clearance
 
 DT = 0.1
 PERIOD = 5  # steps per decision (0.5 s)

@@ -6,10 +6,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cpod_common.occluded_traffic import OccludedTraffic, View
-from cpod_common.road_context import RoadContext
-from cpod_common.route_visibility import RouteVisibility
-from cpod_common.scenarios import TrafficSpec
+from cpod_common.planning.occluded_traffic import OccludedTraffic, View
+from cpod_common.planning.road_context import RoadContext
+from cpod_common.world.route_visibility import RouteVisibility
+from cpod_common.world.scenarios import TrafficSpec
 
 MAIN_IN = "main_east_in"  # x from -150 to 11.75 along y = -1.75; lane position x_lane = x + 150
 

@@ -6,11 +6,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cpod_common.belief_tracker import BeliefTracker, SpeedObservation
-from cpod_common.cpod_model import ABSENT_S, RouteTables
-from cpod_common.occluded_vehicles import UNSEEN_PREFIX, UnseenVehicles
-from cpod_common.road_context import RoadContext
-from cpod_common.scenarios import TrafficSpec
+from cpod_common.planning.belief_tracker import BeliefTracker, SpeedObservation
+from cpod_common.planning.cpod_model import ABSENT_S, RouteTables
+from cpod_common.planning.occluded_vehicles import UNSEEN_PREFIX, UnseenVehicles
+from cpod_common.planning.road_context import RoadContext
+from cpod_common.world.scenarios import TrafficSpec
 
 
 @pytest.fixture(scope="module")

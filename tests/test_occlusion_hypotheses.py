@@ -8,14 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpod_common import scenarios
-from cpod_common.cpod_model import (ABSENT_S, ACTIVE, CONSTANT, DEACTIVE, CpodConfig, CpodModel, EgoValueTable,
+from cpod_common.world import scenarios
+from cpod_common.planning.cpod_model import (ABSENT_S, ACTIVE, CONSTANT, DEACTIVE, CpodConfig, CpodModel, EgoValueTable,
                                     ModelVehicle, PlanningContext, RouteTables, action_of)
-from cpod_common.ego_agent import EgoAgent, PlannerConfig, ego_allowed_speeds
-from cpod_common.pomdp.despot import Despot, DespotConfig
-from cpod_common.road_context import RoadContext
-from cpod_common.route_visibility import RouteVisibility
-from cpod_common.simulation import Simulation, default_agents
+from cpod_common.planning.ego_agent import EgoAgent, ego_allowed_speeds
+from cpod_common.planning.planner_config import PlannerConfig
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig
+from cpod_common.planning.road_context import RoadContext
+from cpod_common.world.route_visibility import RouteVisibility
+from cpod_common.runner.simulation import Simulation, default_agents
 
 CROSSING = Path(__file__).parent / "data" / "blind_crossing.toml"
 

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def cpod(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "cpod_common.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "cpod_common.runner.cli", *args], capture_output=True, text=True,
                           timeout=120, cwd=ROOT, **kw)
 
 

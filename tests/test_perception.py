@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cpod_common import messages
-from cpod_common.geometry import Pose2, otimes, wrap_angle
-from cpod_common.messages import ObjectState, SensingMap, SensorSpec
-from cpod_common.perception import (
+from cpod_common.wire import messages
+from cpod_common.world.geometry import Pose2, otimes, wrap_angle
+from cpod_common.wire.messages import ObjectState, SensingMap, SensorSpec
+from cpod_common.world.perception import (
     extended_map_world,
     fuse_states,
     map_arrays,
@@ -18,7 +18,7 @@ from cpod_common.perception import (
     to_world,
     transform_map,
 )
-from cpod_common.sensing import Fleet, Occluders, SensorConfig, sense, to_sensing_map
+from cpod_common.world.sensing import Fleet, Occluders, SensorConfig, sense, to_sensing_map
 
 SENSOR = SensorConfig()
 EXACT = SensorConfig(sigma_xy=0.0, sigma_heading=0.0, sigma_speed=0.0)

@@ -10,10 +10,10 @@ pytest.importorskip("pyarrow", reason="rerun.chunk.RrdReader needs pyarrow (dev 
 
 from rerun.chunk import RrdReader  # noqa: E402
 
-from cpod_common import recording as R  # noqa: E402
-from cpod_common import scenarios  # noqa: E402
-from cpod_common.messages import Control, Decision, PlannerStats  # noqa: E402
-from cpod_common.world import World  # noqa: E402
+from cpod_common.runner import recording as R  # noqa: E402
+from cpod_common.world import scenarios  # noqa: E402
+from cpod_common.wire.messages import Control, Decision, PlannerStats  # noqa: E402
+from cpod_common.world.truth import World  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -228,7 +228,7 @@ def _screenshot(run, *args):
     import subprocess
     import sys
 
-    return subprocess.run([sys.executable, "-m", "cpod_common.recording", "screenshot", str(run),
+    return subprocess.run([sys.executable, "-m", "cpod_common.runner.recording", "screenshot", str(run),
                            str(run / "shot.png"), *args], capture_output=True, text=True, timeout=120)
 
 

@@ -1,12 +1,12 @@
-"""The rejection counter (cpod_common.rejections) and the reason kinds of decoding errors."""
+"""The rejection counter (cpod_common.wire.rejections) and the reason kinds of decoding errors."""
 
 import math
 
 import msgpack
 import pytest
 
-from cpod_common.messages import MAX_PAYLOAD, Control, MessageError, Tick, decode_as, encode
-from cpod_common.rejections import ATTACKS, Rejections, attacks_seen, reason_of, summary
+from cpod_common.wire.messages import MAX_PAYLOAD, Control, MessageError, Tick, decode_as, encode
+from cpod_common.wire.rejections import ATTACKS, Rejections, attacks_seen, reason_of, summary
 
 
 def test_the_first_of_each_kind_is_logged_once_then_only_counted():

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from cpod_common.evaluation import EvalConfig, evaluate
-from cpod_common.service_agents import ego_agent_import_error
+from cpod_common.runner.evaluation import EvalConfig, evaluate
+from cpod_common.runner.service_agents import ego_agent_import_error
 
 from .test_evaluation import small_scenario
 
@@ -25,7 +25,7 @@ def folder(tmp_path_factory) -> Path:
 
 def test_report_writes_every_figure(folder, capsys):
     pytest.importorskip("matplotlib")
-    from cpod_common import eval_cli
+    from cpod_common.runner import eval_cli
 
     assert eval_cli.main(["report", str(folder), "--trial", "1", "--mode", "cpwo"]) == 0
     printed = capsys.readouterr().out.split()
@@ -36,7 +36,7 @@ def test_report_writes_every_figure(folder, capsys):
 
 def test_fig5_re_runs_a_trial_without_trace(folder):
     pytest.importorskip("matplotlib")
-    from cpod_common.report import report
+    from cpod_common.runner.report import report
 
     saved = (folder / "traces" / "cpod-1.json").read_bytes()
     (folder / "traces" / "cpod-1.json").unlink()
@@ -51,7 +51,7 @@ def test_fig5_re_runs_a_trial_without_trace(folder):
 ])
 def test_report_bad_arguments(folder, args, reason, capsys):
     pytest.importorskip("matplotlib")
-    from cpod_common import eval_cli
+    from cpod_common.runner import eval_cli
 
     assert eval_cli.main(["report", str(folder), *args]) == 2
     err = capsys.readouterr().err
@@ -60,14 +60,14 @@ def test_report_bad_arguments(folder, args, reason, capsys):
 
 def test_report_on_a_folder_without_data(tmp_path, capsys):
     pytest.importorskip("matplotlib")
-    from cpod_common import eval_cli
+    from cpod_common.runner import eval_cli
 
     assert eval_cli.main(["report", str(tmp_path)]) == 2
     assert "not a `cpod eval` folder" in capsys.readouterr().err
 
 
 def test_report_without_matplotlib(folder, monkeypatch, capsys):
-    from cpod_common import eval_cli
+    from cpod_common.runner import eval_cli
 
     for name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
         monkeypatch.delitem(sys.modules, name)
@@ -103,7 +103,7 @@ def broken(folder, tmp_path) -> Path:
 ])
 def test_report_on_a_corrupt_file_names_it_in_one_line(broken, name, damage, problem, capsys):
     pytest.importorskip("matplotlib")
-    from cpod_common import eval_cli
+    from cpod_common.runner import eval_cli
 
     path = broken / name
     path.write_text(damage(path.read_text()))

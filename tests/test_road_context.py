@@ -10,8 +10,8 @@ import pytest
 
 from pathlib import Path
 
-from cpod_common import scenarios
-from cpod_common.road_context import RoadContext, RoadContextConfig, _cache_key, _demonstrations, demonstrate, fit_gp
+from cpod_common.world import scenarios
+from cpod_common.planning.road_context import RoadContext, RoadContextConfig, _cache_key, _demonstrations, demonstrate, fit_gp
 
 JUNCTION = Path(__file__).parent / "data" / "junction_with_limits.toml"
 
@@ -106,7 +106,7 @@ def test_a_corrupt_cache_file_is_rebuilt(junction, road_context, tmp_path, caplo
     path = tmp_path / road_context.cache_path.name
     shutil.copy(road_context.cache_path, path)
     path.write_bytes(b"not an npz file")
-    with caplog.at_level(logging.WARNING, logger="cpod_common.road_context"):
+    with caplog.at_level(logging.WARNING, logger="cpod_common.planning.road_context"):
         rebuilt = RoadContext.build(junction, cache_dir=tmp_path)
     assert not rebuilt.from_cache
     assert any("rebuilding" in r.message for r in caplog.records)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from cpod_common.roads import Lane, Polyline, RoadNetwork, Route, arc_points
+from cpod_common.world.roads import Lane, Polyline, RoadNetwork, Route, arc_points
 
 
 def test_polyline_arc_length_and_projection():

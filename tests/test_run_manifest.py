@@ -2,9 +2,9 @@
 
 import argparse
 
-from cpod_common import scenarios
-from cpod_common.messages import RunManifest, decode_as, encode
-from cpod_common.run_manifest import describe, differences, manifest_of, scenario_digest
+from cpod_common.world import scenarios
+from cpod_common.wire.messages import RunManifest, decode_as, encode
+from cpod_common.runner.run_manifest import describe, differences, manifest_of, scenario_digest
 
 
 def args(**kw):

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from cpod_common import scenario_reference, scenarios
-from cpod_common.scenarios import SCHEMA, Field, ScenarioError, SchemaError
+from cpod_common.runner import scenario_reference
+from cpod_common.world import scenarios
+from cpod_common.world.scenarios import SCHEMA, Field, ScenarioError, SchemaError
 
 ROOT = Path(__file__).resolve().parents[1]
 GOOD = scenarios.resolve("t_junction").read_text()
@@ -15,7 +16,7 @@ GOOD = scenarios.resolve("t_junction").read_text()
 
 def test_docs_scenarios_md_is_the_generated_reference():
     assert (ROOT / "docs" / "scenarios.md").read_text() == scenario_reference.render(), (
-        "docs/scenarios.md is stale: run python -m cpod_common.scenario_reference --write")
+        "docs/scenarios.md is stale: run python -m cpod_common.runner.scenario_reference --write")
 
 
 def test_a_field_added_to_the_schema_appears_in_the_reference(monkeypatch):

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from cpod_common import scenarios
-from cpod_common.scenarios import ScenarioError
+from cpod_common.planning.planner_config import load_scenario
+from cpod_common.world import scenarios
+from cpod_common.world.scenarios import ScenarioError
 
 GOOD = scenarios.resolve("t_junction").read_text()
 
@@ -10,7 +11,7 @@ GOOD = scenarios.resolve("t_junction").read_text()
 def load_text(tmp_path, text, name="broken.toml"):
     p = tmp_path / name
     p.write_text(text)
-    return scenarios.load(p)
+    return load_scenario(p)  # the world's loader, and the [planner] table checked by the planner's config
 
 
 def test_both_shipped_scenarios_load_and_are_listed():

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpod_common import messages
-from cpod_common.geometry import Pose2, box_corners, to_frame, wrap_angle
-from cpod_common.sensing import (
+from cpod_common.wire import messages
+from cpod_common.world.geometry import Pose2, box_corners, to_frame, wrap_angle
+from cpod_common.world.sensing import (
     Fleet,
     LocalisationConfig,
     Occluders,
@@ -284,7 +284,7 @@ def test_to_sensing_map_is_a_valid_wire_message():
 
 
 def test_silhouette_corners_are_the_extreme_bearings():
-    from cpod_common.sensing import _silhouette_corners
+    from cpod_common.world.sensing import _silhouette_corners
 
     rng = np.random.default_rng(8)
     boxes = [(*rng.uniform(-5, 5, 2), rng.uniform(-4, 4), (rng.uniform(3, 12), rng.uniform(1.5, 3))) for _ in range(300)]

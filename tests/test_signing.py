@@ -1,4 +1,4 @@
-"""Signed sensing maps and link requests (cpod_common.signing), no Zenoh: the envelope, keys, and a receiver's
+"""Signed sensing maps and link requests (cpod_common.wire.signing), no Zenoh: the envelope, keys, and a receiver's
 checks."""
 
 import math
@@ -9,14 +9,15 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from cpod_common import roster, scenarios, signing
-from cpod_common.messages import LinkRequest, SensingMap, SensorSpec, encode
+from cpod_common.wire import roster, signing
+from cpod_common.world import scenarios
+from cpod_common.wire.messages import LinkRequest, SensingMap, SensorSpec, encode
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def smap(sender="iov", seq=3, t=0.3, x=1.0) -> SensingMap:
-    from cpod_common.messages import ObjectState
+    from cpod_common.wire.messages import ObjectState
 
     cov = tuple(float(v) for v in [0.04, 0, 0, 0, 0, 0.04, 0, 0, 0, 0, 0.0004, 0, 0, 0, 0, 0.04])
     return SensingMap(sender, seq, t, (0.0, 0.0, 0.0), SensorSpec(50.0, 2 * math.pi),
@@ -149,7 +150,7 @@ def test_insecure_keys_are_labelled_and_differ_per_run():
 
 
 def test_keygen_is_one_command_and_does_not_overwrite(tmp_path):
-    cmd = [sys.executable, "-m", "cpod_common.cli", "keygen", "--scenario", "t_junction", "--out", str(tmp_path / "k")]
+    cmd = [sys.executable, "-m", "cpod_common.runner.cli", "keygen", "--scenario", "t_junction", "--out", str(tmp_path / "k")]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     owners = roster.ids(scenarios.load("t_junction"))

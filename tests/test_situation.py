@@ -3,7 +3,7 @@ information lead."""
 
 import math
 
-from cpod_common.situation import SituationAudit, braking_episodes, find_iov_event
+from cpod_common.runner.situation import SituationAudit, braking_episodes, find_iov_event
 
 DT = 0.1
 

@@ -5,7 +5,7 @@ every run records."""
 
 import pytest
 
-from cpod_common.evaluation import run_in_process
+from cpod_common.runner.evaluation import run_in_process
 
 LEAD_S = 1.5
 

@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from cpod_common.eval_cli import main as eval_main
-from cpod_common.service_agents import ego_agent_import_error
-from cpod_common.sweep_report import FIGURES
+from cpod_common.runner.eval_cli import main as eval_main
+from cpod_common.runner.service_agents import ego_agent_import_error
+from cpod_common.runner.sweep_report import FIGURES
 from tests.conftest import SWEEP_CSVS, TINY_TRIALS, sweep_argv, sweep_cli
 
 pytestmark = pytest.mark.skipif(ego_agent_import_error() is not None, reason="the ego's planner does not import")
@@ -127,7 +127,7 @@ def test_a_journal_line_cut_short_is_run_again(small_sweep_scenario, tiny_sweep,
     (["--modes", "cpod,nope"], "cpod: error: --modes: unknown mode 'nope'"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(small_sweep_scenario, tmp_path, change, says, capsys):
-    from cpod_common.sweep_cli import main
+    from cpod_common.runner.sweep_cli import main
 
     argv = sweep_argv(small_sweep_scenario, tmp_path / "bad") + change
     with pytest.raises(SystemExit) as e:
@@ -138,7 +138,7 @@ def test_bad_arguments_are_one_line_and_exit_2(small_sweep_scenario, tmp_path, c
 
 
 def test_an_out_folder_of_another_sweep_is_refused(tiny_sweep, small_sweep_scenario, capsys):
-    from cpod_common.sweep_cli import main
+    from cpod_common.runner.sweep_cli import main
 
     assert main(sweep_argv(small_sweep_scenario, tiny_sweep, "--quiet")) == 2
     assert "not empty: give --resume to finish it, or --force" in capsys.readouterr().err

@@ -3,8 +3,8 @@ and every bad ``--vary`` refused in one line that names it."""
 
 import pytest
 
-from cpod_common import scenarios
-from cpod_common.sweep_grid import SweepError, build_grid, parse_vary
+from cpod_common.world import scenarios
+from cpod_common.runner.sweep_grid import SweepError, build_grid, parse_vary
 
 PATH = scenarios.resolve("t_junction")
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from cpod_common.transport import ServiceParser, UsageError, add_transport_args, resolve, zenoh_config
+from cpod_common.wire.transport import ServiceParser, UsageError, add_transport_args, resolve, zenoh_config
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from cpod_common.geometry import Pose2, otimes
-from cpod_common.perception import merge_maps
-from cpod_common.simulation import Simulation
-from cpod_common.world import World
+from cpod_common.world.geometry import Pose2, otimes
+from cpod_common.world.perception import merge_maps
+from cpod_common.runner.simulation import Simulation
+from cpod_common.world.truth import World
 
 SEEDS = range(40)
 

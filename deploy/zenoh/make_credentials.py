@@ -4,7 +4,7 @@ The users are the user names of the ACL subjects in router.json5 (read with Zeno
 with the venv's Python, which has eclipse-zenoh and cpod). For each user it writes a random password to
 ``secrets/<user>.password`` (mode 600; compose mounts it in that service's container only) and the router's
 dictionary ``credentials.txt`` (``user:password`` lines, mode 600), as ``cpod run`` does for each run
-(cpod_common.access_control). ``--keep`` keeps the passwords that already exist and only makes the missing
+(cpod_common.runner.access_control). ``--keep`` keeps the passwords that already exist and only makes the missing
 ones. Restart the router and the services afterwards.
 """
 
@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from cpod_common.access_control import new_password, password_file, write_credentials
+from cpod_common.runner.access_control import new_password, password_file, write_credentials
 
 HERE = Path(__file__).resolve().parent
 

@@ -11,12 +11,12 @@ import json
 import os
 import sys
 
-from cpod_common import signing
-from cpod_common.recording import (EgoRecording, RecordedAgent, add_recording_args, close_recording, open_recording,
+from cpod_common.wire import signing
+from cpod_common.runner.recording import (EgoRecording, RecordedAgent, add_recording_args, close_recording, open_recording,
                                    recording_options)
-from cpod_common.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
-from cpod_common.run_manifest import agree_with_world, manifest_of
-from cpod_common.transport import Startup, log, open_session, parse_or_exit, writable_out_dir
+from cpod_common.runner.service_agents import EGO_MODES, AgentUnavailable, default_ego_mode, make_agent
+from cpod_common.runner.run_manifest import agree_with_world, manifest_of
+from cpod_common.wire.transport import Startup, log, open_session, parse_or_exit, writable_out_dir
 from services.iov.service import VehicleNode, await_bridge, build_parser as vehicle_parser, load_trial
 
 SERVICE = "ego"

@@ -13,12 +13,12 @@ Each tick k:
 The run ends on the world's Tick with ``done``; the vehicle then stays until the world has gone (at most
 :data:`AFTER_RUN_S`), so that the world, which writes the results, is the first process of a run to end.
 
-Before its liveliness token, a vehicle asks the world for the run's manifest (cpod_common.run_manifest) and
+Before its liveliness token, a vehicle asks the world for the run's manifest (cpod_common.runner.run_manifest) and
 refuses to run a different trial (exit 2), then waits for the bridge's token; while it waits it says for
 what, and after the startup timeout it gives up (exit 3), as it does when the world goes away before tick 0.
 
 Every vehicle watches the liveliness of the connected vehicles and of the bridge (docs/faults.md), counting
-a token only with its owner's proof (cpod_common.liveliness; a forged one is refused and counted). A source
+a token only with its owner's proof (cpod_common.wire.liveliness; a forged one is refused and counted). A source
 whose token goes away mid-run is *lost*: the vehicle waits for its link reports no more, drops its
 subscription and tells the agent (``set_cooperative_available(src, False)``, when the agent has it); with
 the bridge lost, every source is. ``report()`` (the ego's ``ego.json``) keeps when each loss was noticed.
@@ -34,16 +34,18 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from cpod_common import scenarios, signing
-from cpod_common.keys import Keys
-from cpod_common.liveliness import roster_of, token_key
-from cpod_common.run_manifest import agree_with_world, manifest_of
-from cpod_common.messages import (LinkRequest, LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as,
+from cpod_common.planning.planner_config import load_scenario
+from cpod_common.world import scenarios
+from cpod_common.wire import signing
+from cpod_common.wire.keys import Keys
+from cpod_common.wire.liveliness import roster_of, token_key
+from cpod_common.runner.run_manifest import agree_with_world, manifest_of
+from cpod_common.wire.messages import (LinkRequest, LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as,
                                   encode, tick_out_of_order)
-from cpod_common.rejections import Rejections
-from cpod_common.roster import Member
-from cpod_common.service_agents import AgentUnavailable, make_agent
-from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_after_world_arg,
+from cpod_common.wire.rejections import Rejections
+from cpod_common.wire.roster import Member
+from cpod_common.runner.service_agents import AgentUnavailable, make_agent
+from cpod_common.wire.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_after_world_arg,
                                    add_clock_args, add_transport_args, await_token, close_session,
                                    install_stop_signals, is_put, log, monotonic, open_session, parse_or_exit, payload,
                                    stay_while, writable_out_dir)
@@ -236,7 +238,7 @@ class VehicleNode:
 
     def on_map(self, src: str, data: bytes) -> None:
         """A map on ``v2v/rx/<me>/<src>``: taken only from a followed source, signed by that source's key (the
-        envelope of cpod_common.signing), with a seq newer than any taken and no later than the next tick."""
+        envelope of cpod_common.wire.signing), with a seq newer than any taken and no later than the next tick."""
         if src not in self.rx_subs:
             self.rejected.add("rx", "unsubscribed", f"a map on the rx key of {src!r}, not followed now")
             return
@@ -373,7 +375,7 @@ def write_report(out: Path | None, name: str, report: dict) -> None:
 def load_trial(prog: str, args):
     """The scenario and the trial of the seed, or exit 2 with the reason."""
     try:
-        scenario = scenarios.load(args.scenario)
+        scenario = load_scenario(args.scenario)
     except scenarios.ScenarioError as e:
         print(f"{prog}: error: --scenario: {e}", file=sys.stderr)
         sys.exit(2)

@@ -14,13 +14,13 @@ timing"):
   ``LinkStats(src, "v2v_bridge", k)`` per connected source. A source handles its frame k only after its
   report, by which time it has seen the bridge's tx declaration (same link, sent earlier).
 - **deliver k** (once the truth k and the map k of every subscribed source are here): apply the link model
-  (:mod:`cpod_common.link_model`; range from the world's truth, see below), put the delivered maps on rx, then
+  (:mod:`cpod_common.world.link_model`; range from the world's truth, see below), put the delivered maps on rx, then
   put ``LinkStats(src, dst, k)`` for each open link: the receiver acts once it holds these reports.
 
 A vehicle whose liveliness token goes away mid-run is *gone* (docs/faults.md): the bridge waits for
 neither its Control nor its map any more, and its links as a source close (no more reports for them).
 
-It announces itself (its liveliness token, with its proof: cpod_common.liveliness) as soon as it is wired,
+It announces itself (its liveliness token, with its proof: cpod_common.wire.liveliness) as soon as it is wired,
 and says every few seconds which vehicles it still waits for before tick 0; it counts only genuine tokens. Like a vehicle, it first agrees with the world's run manifest,
 and after the run stays until the world has gone.
 
@@ -35,18 +35,20 @@ import math
 import sys
 from pathlib import Path
 
-from cpod_common import scenarios, signing
-from cpod_common.keys import Keys
-from cpod_common.link_model import Link, link_rng
-from cpod_common.liveliness import roster_of, token_key
-from cpod_common.messages import (Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode,
+from cpod_common.planning.planner_config import load_scenario
+from cpod_common.world import scenarios
+from cpod_common.wire import signing
+from cpod_common.wire.keys import Keys
+from cpod_common.world.link_model import Link, link_rng
+from cpod_common.wire.liveliness import roster_of, token_key
+from cpod_common.wire.messages import (Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode,
                                   tick_out_of_order)
-from cpod_common.rejections import Rejections
-from cpod_common.roster import Member
-from cpod_common.run_manifest import agree_with_world, manifest_of
-from cpod_common.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
+from cpod_common.wire.rejections import Rejections
+from cpod_common.wire.roster import Member
+from cpod_common.runner.run_manifest import agree_with_world, manifest_of
+from cpod_common.runner.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
-from cpod_common.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup,
+from cpod_common.wire.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup,
                                    add_after_world_arg, add_clock_args, add_transport_args, close_session,
                                    install_stop_signals, is_put, log, missing_text, monotonic, open_session,
                                    parse_or_exit, payload, stay_while, writable_out_dir)
@@ -130,7 +132,7 @@ class Bridge:
         self.done_tick: int | None = None
         self.uplink = {s: [0, 0, 0] for s in self.sources}  # bytes total, bytes this tick, messages
         self.rejected = Rejections(lambda text: log(SERVICE, text))  # docs/security.md
-        # a map is taken only signed by its source's key (cpod_common.signing): a forged one is neither
+        # a map is taken only signed by its source's key (cpod_common.wire.signing): a forged one is neither
         # delivered nor metered; a link opens only on its receiver's signed request
         keyring = keyring if keyring is not None else signing.keyring_for(args, scenario, BRIDGE_ID)
         self.gate = signing.MapGate(keyring, args.run_id, senders=self.sources)
@@ -382,7 +384,7 @@ def main(argv=None) -> int:
     # config
     args = parse_or_exit(build_parser(), argv)
     try:
-        scenario = scenarios.load(args.scenario)
+        scenario = load_scenario(args.scenario)
     except scenarios.ScenarioError as e:
         print(f"cpod-v2v-bridge: error: --scenario: {e}", file=sys.stderr)
         return 2

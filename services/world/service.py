@@ -1,10 +1,10 @@
 """The world service (``cpod-world``): clock, kinematics, sensors, ground truth and metrics.
 
-It runs :class:`~cpod_common.world.World` and :class:`~cpod_common.metrics.RunRecorder` exactly as the
-in-process :class:`~cpod_common.simulation.Simulation` does. It answers on ``world/manifest`` with the run's
-manifest (cpod_common.run_manifest), logging every service that asks with another one (it refuses to run).
+It runs :class:`~cpod_common.world.truth.World` and :class:`~cpod_common.runner.metrics.RunRecorder` exactly as the
+in-process :class:`~cpod_common.runner.simulation.Simulation` does. It answers on ``world/manifest`` with the run's
+manifest (cpod_common.runner.run_manifest), logging every service that asks with another one (it refuses to run).
 Before tick 0 it waits until every vehicle of the scenario and the bridge hold their liveliness tokens (a
-token counts only with its owner's proof, cpod_common.liveliness), saying every few seconds which are
+token counts only with its owner's proof, cpod_common.wire.liveliness), saying every few seconds which are
 missing; after the startup timeout it names them, with a hint, and exits 3. A service of the run known to be
 gone before tick 0 (its token withdrawn, or, under ``cpod run``, ``--supervised`` and the launcher's notice
 on stdin that its process died) fails the start at once: exit 3, and a ``results.json`` whose ``error`` says
@@ -33,24 +33,27 @@ import threading
 import time
 from pathlib import Path
 
-from cpod_common import run_console, scenarios, signing
-from cpod_common.keys import Keys
-from cpod_common.launcher import WORLD_UP, RunLog, finite_or_null
-from cpod_common.liveliness import roster_of, token_key
-from cpod_common.messages import Control, Decision, LinkStats, MessageError, RunManifest, Tick, decode_as, encode
-from cpod_common.metrics import RunRecorder
-from cpod_common.rejections import Rejections, attacks_seen, summary as rejected_summary
-from cpod_common.roster import WORLD, members
-from cpod_common.run_manifest import as_dict, describe, differences, manifest_of
-from cpod_common.recording import (WorldRecording, add_recording_args, blueprint, close_recording, log_event,
+from cpod_common.runner import run_console
+from cpod_common.planning.planner_config import load_scenario
+from cpod_common.world import scenarios
+from cpod_common.wire import signing
+from cpod_common.wire.keys import Keys
+from cpod_common.runner.launcher import WORLD_UP, RunLog, finite_or_null
+from cpod_common.wire.liveliness import roster_of, token_key
+from cpod_common.wire.messages import Control, Decision, LinkStats, MessageError, RunManifest, Tick, decode_as, encode
+from cpod_common.runner.metrics import RunRecorder
+from cpod_common.wire.rejections import Rejections, attacks_seen, summary as rejected_summary
+from cpod_common.wire.roster import WORLD, members
+from cpod_common.runner.run_manifest import as_dict, describe, differences, manifest_of
+from cpod_common.runner.recording import (WorldRecording, add_recording_args, blueprint, close_recording, log_event,
                                    open_recording, recording_options, set_time)
-from cpod_common.sensing import visibility
-from cpod_common.simulation import iov_of
-from cpod_common.transport import (BRIDGE_ID, DEFAULT_ROUTER, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup, UsageError,
+from cpod_common.world.sensing import visibility
+from cpod_common.runner.simulation import iov_of
+from cpod_common.wire.transport import (BRIDGE_ID, DEFAULT_ROUTER, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup, UsageError,
                                    add_clock_args, add_transport_args, close_session, declare_answer,
                                    install_stop_signals, is_put, log, monotonic, open_session, writable_out_dir,
                                    parse_or_exit, payload, seconds_arg)
-from cpod_common.world import World
+from cpod_common.world.truth import World
 
 SERVICE = "world"
 EXIT_EGO_LOST = 4  # the ego went away mid-run; results.json is partial
@@ -66,7 +69,7 @@ class WorldNode:
         self.args, self.session, self.scenario, self.out = args, session, scenario, out
         self.keys = keys = Keys(args.run_id)
         keyring = keyring if keyring is not None else signing.keyring_for(args, scenario, WORLD)
-        self.roster = roster_of(keys, scenario, keyring)  # who may hold which token (cpod_common.liveliness)
+        self.roster = roster_of(keys, scenario, keyring)  # who may hold which token (cpod_common.wire.liveliness)
         self.world = World(scenario, trial)
         self.ego = scenario.ego.id
         self.iov = iov_of(scenario)
@@ -472,7 +475,7 @@ def build_parser():
     p.add_argument("--out", type=Path, default=None, help="run folder for results.json [CPOD_OUT, default runs/<run_id>]")
     p.add_argument("--start-delay-s", default=None,
                    help="once every service is up, wait this long before tick 0: time for a viewer or an attached "
-                        "tool (cpod_common.hostile) to connect [CPOD_START_DELAY_S, default 0]")
+                        "tool (cpod_common.runner.hostile) to connect [CPOD_START_DELAY_S, default 0]")
     p.add_argument("--quiet", action="store_true", help="no line per simulated second")
     p.add_argument("--supervised", action="store_true",
                    help="started by `cpod run`: its notices on stdin (`gone <child> <why>`: a process of the run "
@@ -510,7 +513,7 @@ def main(argv=None) -> int:
         return 2
     out = writable_out_dir(args, "cpod-world", Path("runs") / args.run_id)
     try:
-        scenario = scenarios.load(args.scenario)
+        scenario = load_scenario(args.scenario)
     except scenarios.ScenarioError as e:
         print(f"cpod-world: error: --scenario: {e}", file=sys.stderr)
         return 2

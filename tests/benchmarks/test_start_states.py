@@ -5,8 +5,8 @@ import pytest
 
 from benchmarks import start_states
 from benchmarks.despot import main, run_episode
-from cpod_common.pomdp.despot import DespotConfig
-from cpod_common.pomdp.problems import LaserTag, RockSample, Tag, Tiger
+from cpod_common.planning.pomdp.despot import DespotConfig
+from cpod_common.planning.pomdp.problems import LaserTag, RockSample, Tag, Tiger
 
 MODELS = {"rocksample(7,8)": lambda: RockSample(7, 8), "tag": Tag, "lasertag": LaserTag, "tiger": Tiger}
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from cpod_common.pomdp.despot import Despot, DespotConfig
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig
 
 
 def hook_and_generic(model, states, depth, seed=0, search_depth=90):

@@ -5,10 +5,10 @@ import logging
 import numpy as np
 import pytest
 
-from cpod_common.pomdp.belief import ParticleBelief, systematic_resample
-from cpod_common.pomdp.problems.rocksample import OBS_GOOD, SAMPLE, RockSample
-from cpod_common.pomdp.problems.tag import NORTH, Tag
-from cpod_common.pomdp.problems.tiger import HEAR_LEFT, HEAR_RIGHT, LISTEN, OPEN_LEFT, Tiger
+from cpod_common.planning.pomdp.belief import ParticleBelief, systematic_resample
+from cpod_common.planning.pomdp.problems.rocksample import OBS_GOOD, SAMPLE, RockSample
+from cpod_common.planning.pomdp.problems.tag import NORTH, Tag
+from cpod_common.planning.pomdp.problems.tiger import HEAR_LEFT, HEAR_RIGHT, LISTEN, OPEN_LEFT, Tiger
 
 
 def test_weights_stay_normalised_and_match_bayes():

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cpod_common.pomdp.despot import Despot, DespotConfig
-from cpod_common.pomdp.model import BatchPOMDP, StepResult
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig
+from cpod_common.planning.pomdp.model import BatchPOMDP, StepResult
 
 OPEN_LEFT, OPEN_RIGHT, PEEK = 0, 1, 2
 
@@ -58,7 +58,7 @@ def test_root_bounds_bracket_exact_value(trials):
     states, weights = model.initial_belief(None)
     solver = Despot(model, DespotConfig(num_scenarios=500, max_trials=trials, seed=7))
     # equal weights: systematic sampling puts exactly 250 scenarios behind each door
-    from cpod_common.pomdp.belief import ParticleBelief
+    from cpod_common.planning.pomdp.belief import ParticleBelief
 
     result = solver.search(ParticleBelief(model, states, weights))
     assert np.bincount(solver.root.states[:, 0]).tolist() == [250, 250]
@@ -76,7 +76,7 @@ def test_regularisation_prefers_the_default_policy():
     """With a pruning constant larger than any gain the root collapses to its default move."""
     model = PeekOrOpen()
     states, weights = model.initial_belief(None)
-    from cpod_common.pomdp.belief import ParticleBelief
+    from cpod_common.planning.pomdp.belief import ParticleBelief
 
     solver = Despot(model, DespotConfig(max_trials=50, pruning_constant=50.0, seed=1))
     result = solver.search(ParticleBelief(model, states, weights))

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from cpod_common.pomdp.despot import Despot, DespotConfig, tree_signature
-from cpod_common.pomdp.problems.tiger import LISTEN, OPEN_LEFT, Tiger
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig, tree_signature
+from cpod_common.planning.pomdp.problems.tiger import LISTEN, OPEN_LEFT, Tiger
 
 
 class TigerNow(Tiger):

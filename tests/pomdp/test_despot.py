@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from cpod_common.pomdp.belief import ParticleBelief
-from cpod_common.pomdp.despot import Despot, DespotConfig
-from cpod_common.pomdp.problems.rocksample import RockSample
+from cpod_common.planning.pomdp.belief import ParticleBelief
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig
+from cpod_common.planning.pomdp.problems.rocksample import RockSample
 
 
 def test_an_unknown_budget_clock_is_refused():

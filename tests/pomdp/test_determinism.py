@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from cpod_common.pomdp.belief import ParticleBelief
-from cpod_common.pomdp.despot import Despot, DespotConfig, tree_signature, tree_size
-from cpod_common.pomdp.problems.rocksample import RockSample
-from cpod_common.pomdp.problems.tag import TAG_PRUNING_CONSTANT, Tag
+from cpod_common.planning.pomdp.belief import ParticleBelief
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig, tree_signature, tree_size
+from cpod_common.planning.pomdp.problems.rocksample import RockSample
+from cpod_common.planning.pomdp.problems.tag import TAG_PRUNING_CONSTANT, Tag
 
 
 def searches(model, seed, trials, lam=0.0, steps=2):

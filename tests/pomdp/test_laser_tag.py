@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from benchmarks.despot import run_episode
-from cpod_common.pomdp.belief import ParticleBelief
-from cpod_common.pomdp.despot import DespotConfig
-from cpod_common.pomdp.model import BatchPOMDP
-from cpod_common.pomdp.problems.laser_tag import (BEAMS, COL_CLOCK, COL_LAST_ACTION, LASER_TAG_MAP,
+from cpod_common.planning.pomdp.belief import ParticleBelief
+from cpod_common.planning.pomdp.despot import DespotConfig
+from cpod_common.planning.pomdp.model import BatchPOMDP
+from cpod_common.planning.pomdp.problems.laser_tag import (BEAMS, COL_CLOCK, COL_LAST_ACTION, LASER_TAG_MAP,
                                                   LASER_TAG_PRUNING_CONSTANT, LaserTag)
-from cpod_common.pomdp.problems.tag_floor import EAST, NORTH, SOUTH, TAG, WEST
+from cpod_common.planning.pomdp.problems.tag_floor import EAST, NORTH, SOUTH, TAG, WEST
 
 from .rollouts import hook_and_generic
 

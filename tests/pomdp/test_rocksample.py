@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from benchmarks.despot import run_episode
-from cpod_common.pomdp.despot import DespotConfig
-from cpod_common.pomdp.model import BatchPOMDP
-from cpod_common.pomdp.problems.rocksample import EAST, LAYOUTS, RockSample
+from cpod_common.planning.pomdp.despot import DespotConfig
+from cpod_common.planning.pomdp.model import BatchPOMDP
+from cpod_common.planning.pomdp.problems.rocksample import EAST, LAYOUTS, RockSample
 
 
 def test_reference_layout_and_bounds():

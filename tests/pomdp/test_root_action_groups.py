@@ -3,8 +3,8 @@ with the best lower bound over all of them."""
 
 import numpy as np
 
-from cpod_common.pomdp.despot import Despot, DespotConfig, tree_signature
-from cpod_common.pomdp.problems.tiger import LISTEN, OPEN_LEFT, OPEN_RIGHT, Tiger
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig, tree_signature
+from cpod_common.planning.pomdp.problems.tiger import LISTEN, OPEN_LEFT, OPEN_RIGHT, Tiger
 
 
 class TigerGroups(Tiger):

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cpod_common.pomdp.model import BatchPOMDP
-from cpod_common.pomdp.problems.tag import PATROL_ROLLOUT_CUT, TAG, Tag
+from cpod_common.planning.pomdp.model import BatchPOMDP
+from cpod_common.planning.pomdp.problems.tag import PATROL_ROLLOUT_CUT, TAG, Tag
 
 from .rollouts import hook_and_generic
 

@@ -7,9 +7,9 @@ flip the choice; we require a clear majority over independent seeds.
 
 import numpy as np
 
-from cpod_common.pomdp.belief import ParticleBelief
-from cpod_common.pomdp.despot import Despot, DespotConfig
-from cpod_common.pomdp.problems.tiger import HEAR_LEFT, LISTEN, OPEN_RIGHT, Tiger
+from cpod_common.planning.pomdp.belief import ParticleBelief
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig
+from cpod_common.planning.pomdp.problems.tiger import HEAR_LEFT, LISTEN, OPEN_RIGHT, Tiger
 
 SEEDS = range(5)
 

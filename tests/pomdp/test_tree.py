@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from cpod_common.pomdp import tree
-from cpod_common.pomdp.belief import ParticleBelief
-from cpod_common.pomdp.despot import Despot, DespotConfig, tree_signature
-from cpod_common.pomdp.problems.rocksample import RockSample
-from cpod_common.pomdp.problems.tag import TAG_PRUNING_CONSTANT, Tag
+from cpod_common.planning.pomdp import tree
+from cpod_common.planning.pomdp.belief import ParticleBelief
+from cpod_common.planning.pomdp.despot import Despot, DespotConfig, tree_signature
+from cpod_common.planning.pomdp.problems.rocksample import RockSample
+from cpod_common.planning.pomdp.problems.tag import TAG_PRUNING_CONSTANT, Tag
 
 
 def search(model, trials=40, seed=3, lam=0.0):

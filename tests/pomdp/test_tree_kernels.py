@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cpod_common.pomdp import tree_kernels as k
+from cpod_common.planning.pomdp import tree_kernels as k
 
 
 @pytest.mark.parametrize("span", [1, 3, 60, 5000, 2**40, 2**62])

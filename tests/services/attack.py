@@ -1,4 +1,4 @@
-"""A `cpod run` with `python -m cpod_common.hostile --attach` beside it, and the comparison with a clean run."""
+"""A `cpod run` with `python -m cpod_common.runner.hostile --attach` beside it, and the comparison with a clean run."""
 
 import json
 import subprocess
@@ -21,7 +21,7 @@ def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, s
     at the same time, e.g. a stranger without credentials."""
     out = folder / tag
     path = fast_scenario("t_junction", folder)
-    run = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--ego-mode", mode, "--seed",
+    run = subprocess.Popen([PY, "-m", "cpod_common.runner.cli", "run", "--scenario", str(path), "--ego-mode", mode, "--seed",
                             str(seed), "--out", str(out), "--quiet", "--no-recording", "--run-id", run_id(tag)],
                            cwd=ROOT, env={**env(), "CPOD_START_DELAY_S": str(START_DELAY_S)},
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -34,7 +34,7 @@ def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, s
         time.sleep(0.05)  # written whole by now
         if beside is not None:
             beside(out)
-        hostile = subprocess.Popen([PY, "-m", "cpod_common.hostile", "--attach", str(out), "--out",
+        hostile = subprocess.Popen([PY, "-m", "cpod_common.runner.hostile", "--attach", str(out), "--out",
                                     str(out / "hostile.json"), *hostile_args], cwd=ROOT, env=env(),
                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         stdout, stderr = run.communicate(timeout=300)

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from cpod_common.launcher import free_ports
-from cpod_common.service_agents import PLANNER_MODES, ego_agent_import_error
+from cpod_common.runner.launcher import free_ports
+from cpod_common.runner.service_agents import PLANNER_MODES, ego_agent_import_error
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
@@ -25,7 +25,7 @@ EGO_AGENT_ERROR = ego_agent_import_error()
 # the ego modes every full-run test goes through: the planner's modes join once EgoAgent imports
 RUN_MODES = ["driver"] + (list(PLANNER_MODES) if EGO_AGENT_ERROR is None else [])
 needs_planner = pytest.mark.skipif(EGO_AGENT_ERROR is not None,
-                                   reason=f"cpod_common.ego_agent does not import yet ({EGO_AGENT_ERROR})")
+                                   reason=f"cpod_common.planning.ego_agent does not import yet ({EGO_AGENT_ERROR})")
 
 
 def run_id(tag: str) -> str:
@@ -41,7 +41,7 @@ def env(**extra) -> dict:
 
 
 def cpod(*args, timeout=120, **env_extra) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, "-m", "cpod_common.cli", *args], capture_output=True, text=True, timeout=timeout,
+    return subprocess.run([PY, "-m", "cpod_common.runner.cli", *args], capture_output=True, text=True, timeout=timeout,
                           cwd=ROOT, env=env(**env_extra))
 
 
@@ -94,7 +94,7 @@ def router_process(*args: str):
     """A Python Zenoh router (``cpod router`` and its flags) as its own process on a free loopback port; yields
     the port, and checks that it stopped cleanly."""
     (port,) = free_ports(1)
-    proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "router", *args, "--listen", f"tcp/127.0.0.1:{port}"],
+    proc = subprocess.Popen([PY, "-m", "cpod_common.runner.cli", "router", *args, "--listen", f"tcp/127.0.0.1:{port}"],
                             cwd=ROOT, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         wait_listening(port, proc)
@@ -112,7 +112,7 @@ FAST_PLANNER = ("\n[planner]  # tests: a small DESPOT budget, still deterministi
 
 def fast_scenario(name: str, folder: Path) -> Path:
     """The scenario with a small planner budget (when it sets none), so a planning run takes seconds."""
-    from cpod_common import scenarios
+    from cpod_common.world import scenarios
 
     src = scenarios.resolve(name)
     text = src.read_text()

@@ -94,7 +94,7 @@ def test_a_service_with_a_wrong_password_says_so_in_one_line(router, tmp_path):
 def test_the_router_rejects_a_dictionary_that_is_not_there(tmp_path):
     bad = tmp_path / "router.json5"
     bad.write_text(CONFIG.read_text().replace('"credentials.txt"', '"missing.txt"'))
-    r = subprocess.run([PY, "-m", "cpod_common.router", "--config", str(bad)], cwd=ROOT, env=env(),
+    r = subprocess.run([PY, "-m", "cpod_common.wire.router", "--config", str(bad)], cwd=ROOT, env=env(),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--config" in r.stderr and "missing.txt" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -103,7 +103,7 @@ def test_the_router_rejects_a_dictionary_that_is_not_there(tmp_path):
 def test_every_acl_user_has_a_password_and_every_vehicle_a_user():
     import zenoh
 
-    from cpod_common import scenarios
+    from cpod_common.world import scenarios
 
     acl = json.loads(zenoh.Config.from_file(str(CONFIG)).get_json("access_control"))
     users = {u for s in acl["subjects"] for u in s["usernames"]}
@@ -120,7 +120,7 @@ def _open(port: int, user: str | None, password_file: str | None = None):
     """A client session through the services' own flags."""
     import zenoh
 
-    from cpod_common.transport import ServiceParser, add_transport_args, resolve, zenoh_config
+    from cpod_common.wire.transport import ServiceParser, add_transport_args, resolve, zenoh_config
 
     p = ServiceParser(prog="acl-probe")
     add_transport_args(p)
@@ -177,7 +177,7 @@ def _probe_forge(port: int, keys) -> dict:
              "sensors/ego": ("world", keys.sensors("ego")), "tick": ("world", keys.tick()),
              "rx/ego/iov": ("v2v_bridge", keys.v2v_rx("ego", "iov")), "tx/hidden": ("hidden", keys.v2v_tx("hidden"))}
     legit_pubs = {tag: (who, s[who].declare_publisher(key)) for tag, (who, key) in legit.items()}
-    # a token's last chunk is its owner's proof (cpod_common.liveliness); the ACL alone decides here
+    # a token's last chunk is its owner's proof (cpod_common.wire.liveliness); the ACL alone decides here
     tokens = [s["iov"].liveliness().declare_token(keys.alive("ego", "ego", "proof")),  # forged
               s["iov"].liveliness().declare_token(keys.alive("iov", "iov", "proof"))]
     _wait_matched(list(own.values()) + [p for _, p in legit_pubs.values()])
@@ -254,7 +254,7 @@ def _probe_login(port: int, folder: str) -> dict:
 def _main(argv: list[str]) -> int:
     import os
 
-    from cpod_common.keys import Keys
+    from cpod_common.wire.keys import Keys
 
     name, port, rid = argv[0], int(argv[1]), argv[2]
     keys = Keys(rid)

@@ -95,7 +95,7 @@ def test_the_attacks_are_counted_in_results(insider):
 def test_a_service_killed_before_tick_0_fails_the_start_at_once(tmp_path, victim, when):
     out = tmp_path / "run"
     path = fast_scenario("t_junction", tmp_path)
-    proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--scenario", str(path), "--ego-mode", "driver",
+    proc = subprocess.Popen([PY, "-m", "cpod_common.runner.cli", "run", "--scenario", str(path), "--ego-mode", "driver",
                              "--out", str(out), "--quiet", "--no-recording", "--run-id", run_id("early")],
                             cwd=ROOT, env={**env(), "CPOD_START_DELAY_S": "60"}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

@@ -34,7 +34,7 @@ def load_compose() -> dict:
 
 
 def test_compose_runs_every_obstacle_vehicle_of_the_t_junction():
-    from cpod_common import scenarios
+    from cpod_common.world import scenarios
 
     sc = scenarios.load("t_junction")
     compose = load_compose()
@@ -153,7 +153,7 @@ def test_each_compose_command_runs_locally_against_a_python_router(tmp_path):
     assert r.returncode == 0, r.stderr
     health = healthcheck(compose, port)
     assert subprocess.run(health, timeout=30).returncode != 0  # nothing listens yet: not healthy
-    router = subprocess.Popen([PY, "-m", "cpod_common.router", "--config", str(config),
+    router = subprocess.Popen([PY, "-m", "cpod_common.wire.router", "--config", str(config),
                                "--listen", f"tcp/0.0.0.0:{port}"],
                               cwd=ROOT, env=env(), stderr=subprocess.PIPE, text=True)
     procs, ended = {}, {}

@@ -31,7 +31,7 @@ def test_a_lockstep_run_completes(runs, scenario, mode):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_stops_every_child(sig, tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--clock", "realtime", "--ego-mode", "driver",
+    proc = subprocess.Popen([PY, "-m", "cpod_common.runner.cli", "run", "--clock", "realtime", "--ego-mode", "driver",
                              "--out", str(out), "--run-id", run_id("sig")],
                             cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -30,7 +30,7 @@ class Run:
 
     def __init__(self, tmp_path, *args):
         self.out = tmp_path / "run"
-        self.proc = subprocess.Popen([PY, "-m", "cpod_common.cli", "run", "--out", str(self.out),
+        self.proc = subprocess.Popen([PY, "-m", "cpod_common.runner.cli", "run", "--out", str(self.out),
                                       "--run-id", run_id("fault"), *args],
                                      cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.lines: queue.Queue = queue.Queue()
@@ -101,7 +101,7 @@ def started(tmp_path):
 
 def rows(path):
     pytest.importorskip("pyarrow", reason="rerun.chunk.RrdReader needs pyarrow (dev extra)")
-    from cpod_common import recording as R
+    from cpod_common.runner import recording as R
 
     return R.read_rows(path)
 
@@ -213,9 +213,9 @@ def test_a_lossy_late_link_delivers_fewer_maps_two_ticks_late(started, tmp_path)
 # ------------------------------------------------------------------------------------------ the ego's hook
 @needs_planner
 def test_the_ego_agent_plans_on_board_only_once_the_iov_is_unavailable(tmp_path):
-    from cpod_common import scenarios
-    from cpod_common.ego_agent import EgoAgent
-    from cpod_common.world import World
+    from cpod_common.world import scenarios
+    from cpod_common.planning.ego_agent import EgoAgent
+    from cpod_common.world.truth import World
 
     sc = scenarios.load(fast_scenario("t_junction", tmp_path))
     trial = sc.draw(1)

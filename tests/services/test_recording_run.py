@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("pyarrow", reason="rerun.chunk.RrdReader needs pyarrow (dev extra)")
 
-from cpod_common import recording as R  # noqa: E402
+from cpod_common.runner import recording as R  # noqa: E402
 
 from .support import cpod, fast_scenario, needs_planner, run_id, strip_wall  # noqa: E402
 

@@ -12,7 +12,7 @@ SERVICES = {
     "v2v_bridge": ["-m", "services.v2v_bridge"],
     "ego": ["-m", "services.ego", "--ego-mode", "driver"],
     "iov": ["-m", "services.iov", "--vehicle", "iov"],
-    "router": ["-m", "cpod_common.router"],
+    "router": ["-m", "cpod_common.wire.router"],
 }
 
 

@@ -1,0 +1,93 @@
+"""The ego's planner settings: DESPOT's budget, the CPoD model's constants and the belief tracker's, read from a
+scenario's ``[planner]`` table.
+
+The world's scenario loader (cpod_common.world.scenarios) keeps that table as data, for the world does not
+know the planner; :func:`checked` and :func:`load_scenario` validate it here, with the same errors
+(:class:`~cpod_common.world.scenarios.ScenarioError`, naming the file and the key) that loading gave before.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+from ..world import scenarios
+from ..world.scenarios import Scenario, ScenarioError
+from .belief_tracker import BeliefConfig
+from .cpod_model import CpodConfig
+
+OCCLUSION = ("paper", "hypotheses")  # [planner] occlusion: the models of what the ego does not see
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """DESPOT settings of the ego and its model's constants; a scenario's ``[planner]`` table overrides them."""
+
+    num_scenarios: int = 100  # K
+    search_depth: int = 20  # D: 10 s ahead at 0.5 s a step
+    # default-policy rollouts stop here and take the model's tail value (brake and wait); at D they run to the
+    # search depth: cut at 8 steps, that tail left the root's lower bound at half of what search finds
+    rollout_depth: int = 20
+    max_trials: int | None = 40  # a trial budget makes decisions deterministic; None uses wall time
+    time_per_move: float = 0.1  # wall budget when max_trials is None [s]
+    xi: float = 0.95
+    pruning_constant: float = 0.0  # lambda
+    discount: float = 0.95
+    relevance_m: float = 100.0  # vehicles farther than this from the ego stay out of the model
+    # what the ego does not see: "paper" models only the extended map's vehicles (paper §IV-B-2); "hypotheses"
+    # adds vehicles tracked but unseen now and hypotheses of unseen traffic ([[traffic]]), and observes in the
+    # tree what the ego and, after an ACTIVE step, the IOV would see (cpod_common.planning.occluded_vehicles). The
+    # default is "hypotheses", chosen on the development seeds 0-99 (README: Results)
+    occlusion: str = "hypotheses"
+    track_memory_s: float = 6.0  # "hypotheses": a tracked vehicle unseen this long leaves the model [s]
+    model: CpodConfig = field(default_factory=CpodConfig)
+    belief: BeliefConfig = field(default_factory=BeliefConfig)
+
+    @classmethod
+    def from_table(cls, table: dict) -> "PlannerConfig":
+        table = dict(table)
+        model = CpodConfig.from_table(table.pop("model", {}))
+        belief = _belief_config(table.pop("belief", {}))
+        unknown = set(table) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"planner: unknown key {sorted(unknown)[0]!r}")
+        kw = {}
+        if "occlusion" in table:
+            occlusion = table.pop("occlusion")
+            if occlusion not in OCCLUSION:
+                raise ValueError(f"planner.occlusion: {occlusion!r} is not one of {', '.join(OCCLUSION)}")
+            kw["occlusion"] = occlusion
+        for k, v in table.items():
+            default = cls.__dataclass_fields__[k].default
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"planner.{k}: expected a number, got {v!r}")
+            kw[k] = int(v) if isinstance(default, int) or k == "max_trials" else float(v)
+        if kw.get("max_trials", 1) is not None and kw.get("max_trials", 1) <= 0:
+            kw["max_trials"] = None  # 0 in a file means: use the wall-time budget
+        return cls(model=model, belief=belief, **kw)
+
+
+def _belief_config(table: dict) -> BeliefConfig:
+    """A scenario's ``[planner.belief]`` table over the tracker's defaults (numbers only; unknown keys are errors)."""
+    allowed = {"switch_prob", "relax_rate", "anticipation_s", "update_period_s", "max_accel_estimate"}
+    unknown = set(table) - allowed
+    if unknown:
+        raise ValueError(f"planner.belief: unknown key {sorted(unknown)[0]!r}")
+    for k, v in table.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+            raise ValueError(f"planner.belief.{k}: expected a non-negative number, got {v!r}")
+    return BeliefConfig(**{k: float(v) for k, v in table.items()})
+
+
+def checked(scenario: Scenario) -> Scenario:
+    """``scenario``, once its ``[planner]`` table reads as a :class:`PlannerConfig`; else ScenarioError."""
+    try:
+        PlannerConfig.from_table(scenario.planner)
+    except (ValueError, TypeError) as e:
+        raise ScenarioError(f"{scenario.path}: {e}") from None
+    return scenario
+
+
+def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
+    """:func:`cpod_common.world.scenarios.load`, the ``[planner]`` table checked too: what a run loads."""
+    return checked(scenarios.load(name_or_path))
