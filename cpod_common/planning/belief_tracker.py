@@ -102,10 +102,11 @@ class _Track:
     last_speed: float | None = None  # observed speed at the last update it was seen in [m/s]
 
 
-def _as_observations(objects) -> list[SpeedObservation]:
+def _as_observations(objects, perceived=None) -> list[SpeedObservation]:
     if isinstance(objects, SensingMap):  # a (merged) map: its objects through its ref_pose into the world frame
+        perceived = perceived_objects(objects) if perceived is None else perceived
         return [SpeedObservation(p.id, p.x, p.y, p.heading, p.speed, float(o.cov[15]))
-                for p, o in zip(perceived_objects(objects), objects.objects)]
+                for p, o in zip(perceived, objects.objects)]
     out = []
     for o in objects:
         if isinstance(o, SpeedObservation):
@@ -140,14 +141,15 @@ class BeliefTracker:
         b = np.maximum(b / b.sum(), self.config.min_prob) if b.sum() > 0 else np.ones(N_INTENTIONS)
         return b / b.sum()
 
-    def update(self, objects: SensingMap | Iterable) -> None:
+    def update(self, objects: SensingMap | Iterable, perceived: list | None = None) -> None:
         """One Bayes step, paper Eq. (7), for every vehicle in ``objects``; every other known vehicle relaxes.
 
         ``objects`` is the ego's (merged) SensingMap, or world-frame observations: :class:`SpeedObservation`,
         objects with ``id, x, y, heading, speed`` attributes, or tuples ``(id, x, y, heading, speed[, var])``.
+        ``perceived``: the map's ``perceived_objects``, when the caller has them already (computed once).
         """
         seen = set()
-        for obs in _as_observations(objects):
+        for obs in _as_observations(objects, perceived):
             if obs.id == self.ego_id or obs.id in seen:
                 continue
             if not (abs(obs.speed) <= MAX_OBSERVED_SPEED and np.isfinite(obs.x) and np.isfinite(obs.y)

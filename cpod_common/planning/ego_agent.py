@@ -130,7 +130,7 @@ class EgoAgent:
         own_ids = {o.id for o in frame.map.objects}
         merged = self.extended_map(frame)
         objects = perceived_objects(merged)
-        self.beliefs.update(merged)
+        self.beliefs.update(merged, objects)  # the merged map's perceived objects, computed once
         ego_view = self._update_unseen(frame, merged, objects) if self.unseen is not None else None
         self.iov = identify_iov(self.route, self.s, objects, self.context, self.connected, ego_id=self.vehicle_id)
         ctx = self._context(frame, objects, own_ids)
