@@ -169,23 +169,24 @@ def _allowed_at(allowed, s):
 
 @compiled
 def _scratch(k1):
-    """Work arrays of one joint state (S, V, R, I, A, S1, V1; M + 1 each), allocated once per kernel call."""
+    """Work arrays of one joint state, M + 1 each: S, V, R, I, A, S1, V1, and the gaps after a step from the
+    ego (G0) and from the IOV (GI). Allocated once per public kernel call and handed down, so a rollout's
+    steps allocate nothing."""
     return (np.empty(k1), np.empty(k1), np.empty(k1, dtype=np.int64), np.zeros(k1, dtype=np.int64), np.empty(k1),
-            np.empty(k1), np.empty(k1))
+            np.empty(k1), np.empty(k1), np.full(k1, INF), np.full(k1, INF))
 
 
 @compiled
 def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop,
-               sight, sight_inv, iov, goal_s, P, reward, obs, terminal):
+               sight, sight_inv, iov, goal_s, P, reward, obs, terminal, work):
     """Step each particle ``i`` with ``todo[i]`` under its action ``act[i]`` (``3 * a_cpod + a_acc``, or ``a_acc``
     with ``a_cpod`` pinned to ``pin`` >= 0): writes ``nxt[i]``, ``reward[i]``, ``obs[i]`` and ``terminal[i]``.
 
     The particle loop lives here, not around a per-particle function: an inlined call per particle with a
     dozen array arguments cost more in reference counting than its arithmetic.
     """
-    S, V, R, I, A, S1, V1 = _scratch(m + 1)
+    S, V, R, I, A, S1, V1, G0, GI = work  # G0[0] and GI stay INF where nothing writes them
     k1 = m + 1
-    G0, GI = np.full(k1, INF), np.full(k1, INF)  # gaps after the step from the ego, and from the IOV
     dt, L = P[P_DT], P[P_LEN]
     g_max = v_ref.shape[1] - 1
     nz = zones.shape[0]
@@ -282,10 +283,10 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
 
 
 @compiled
-def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P):
+def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P, work):
     """For each particle ``i`` with ``todo[i]``: the cautious rollout driver's own ``a_acc`` (before its group's
     majority) into ``vote[i]``."""
-    S, V, R, I = _scratch(m + 1)[:4]
+    S, V, R, I = work[0], work[1], work[2], work[3]
     k1 = m + 1
     L, dt = P[P_LEN], P[P_DT]
     for i in range(states.shape[0]):
@@ -319,14 +320,14 @@ def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed,
 
 
 @compiled
-def _majority(vote, groups, weights, alive, num_groups):
+def _majority(vote, groups, weights, alive, num_groups, tally, best):
     """Each group's weighted-majority vote among the alive particles, written back over ``vote``; ties go to
-    DECELERATE, then CONSTANT (the cautious order)."""
-    tally = np.zeros((num_groups, 3))
+    DECELERATE, then CONSTANT (the cautious order). ``tally`` (at least ``num_groups × 3``) and ``best`` are
+    work arrays."""
+    tally[:num_groups] = 0.0
     for i in range(len(vote)):
         if alive[i]:
             tally[groups[i], vote[i]] += weights[i]
-    best = np.empty(num_groups, dtype=np.int64)
     for g in range(num_groups):
         b = DECELERATE
         if tally[g, CONSTANT] > tally[g, b]:
@@ -339,18 +340,24 @@ def _majority(vote, groups, weights, alive, num_groups):
             vote[i] = best[groups[i]]
 
 
-@compiled
-def _split_groups(groups, obs, alive):
-    """Renumber the alive particles' groups by ``(group, observation)``, densely, in order of first appearance;
-    returns the number of groups. (Only the partition matters: a group's majority sums its weights in
-    particle order whatever its number.) An open-addressing table keeps it linear in the particles."""
-    n = len(groups)
+@inlined
+def _table_size(n):
+    """Entries of an open-addressing table for ``n`` keys: a power of two, at least 16 and 2n."""
     size = 16
     while size < 2 * n:
         size *= 2
-    slot_group = np.full(size, -1, dtype=np.int64)
-    slot_obs = np.empty(size, dtype=np.int64)
-    slot_label = np.empty(size, dtype=np.int64)
+    return size
+
+
+@compiled
+def _split_groups(groups, obs, alive, slot_group, slot_obs, slot_label):
+    """Renumber the alive particles' groups by ``(group, observation)``, densely, in order of first appearance;
+    returns the number of groups. (Only the partition matters: a group's majority sums its weights in
+    particle order whatever its number.) An open-addressing table keeps it linear in the particles: the
+    ``slot_*`` work arrays, of :func:`_table_size` entries."""
+    n = len(groups)
+    size = len(slot_group)
+    slot_group[:] = -1
     mask = np.uint64(size - 1)
     g = 0
     for i in range(n):
@@ -381,7 +388,7 @@ def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zon
     obs = np.empty(n, dtype=np.int64)
     terminal = np.empty(n, dtype=np.bool_)
     _step_rows(states, nxt, np.ones(n, dtype=np.bool_), actions, pin, u, m, ego_route, v_ref, offset, shared, zones,
-               allowed, speed_factor, coop, sight, sight_inv, iov, goal_s, P, reward, obs, terminal)
+               allowed, speed_factor, coop, sight, sight_inv, iov, goal_s, P, reward, obs, terminal, _scratch(m + 1))
     return nxt, reward, obs, terminal
 
 
@@ -393,11 +400,11 @@ def default_votes(states, groups, weights, m, ego_route, offset, shared, zones, 
     n = states.shape[0]
     vote = np.empty(n, dtype=np.int64)
     alive = np.ones(n, dtype=np.bool_)
-    _vote_rows(states, alive, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P)
+    _vote_rows(states, alive, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P, _scratch(m + 1))
     num_groups = 0
     for i in range(n):
         num_groups = max(num_groups, groups[i] + 1)
-    _majority(vote, groups, weights, alive, num_groups)
+    _majority(vote, groups, weights, alive, num_groups, np.empty((num_groups, 3)), np.empty(num_groups, dtype=np.int64))
     return vote
 
 
@@ -417,9 +424,7 @@ def _twins(states, u):
         return rep
     bits = states.view(np.uint64)
     ubits = u.view(np.uint64)
-    size = 16
-    while size < 2 * n:
-        size *= 2
+    size = _table_size(n)
     slot = np.full(size, -1, dtype=np.int64)  # open addressing: the representative seen first per hash
     h = np.empty(n, dtype=np.uint64)
     for i in range(n):
@@ -479,14 +484,20 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
     ends = np.empty(n, dtype=np.bool_)
     disc = 1.0
     todo = np.empty(n, dtype=np.bool_)
+    work = _scratch(m + 1)
+    rows = max(n, num_groups)  # the groups given, then at most a group per particle
+    tally, best = np.empty((rows, 3)), np.empty(rows, dtype=np.int64)
+    size = _table_size(n)
+    slot_group, slot_obs, slot_label = (np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64),
+                                        np.empty(size, dtype=np.int64))
     for t in range(max(horizon, 1)):
         for i in range(n):
             todo[i] = alive[i] and not follows[i]
-        _vote_rows(cur, todo, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P)
+        _vote_rows(cur, todo, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P, work)
         for i in range(n):  # a twin has its representative's state
             if alive[i] and follows[i]:
                 vote[i] = vote[rep[i]]
-        _majority(vote, groups, weights, alive, num_groups)
+        _majority(vote, groups, weights, alive, num_groups, tally, best)
         if t == 0:
             first[:] = vote
         if horizon == 0:
@@ -496,7 +507,7 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
                 follows[i] = False  # a different action: from here on it steps on its own
             todo[i] = alive[i] and not follows[i]
         _step_rows(cur, nxt, todo, vote, pin, u[t], m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor,
-                   coop, sight, sight_inv, iov, goal_s, P, reward, obs, ends)
+                   coop, sight, sight_inv, iov, goal_s, P, reward, obs, ends, work)
         any_alive = False
         for i in range(n):
             if not alive[i]:
@@ -514,7 +525,7 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
         if not any_alive:
             return values, first
         cur, nxt = nxt, cur
-        num_groups = _split_groups(groups, obs, alive)
+        num_groups = _split_groups(groups, obs, alive, slot_group, slot_obs, slot_label)
     # cut off: brake to a stop and wait, DEACTIVE (valid: the driver keeps room to stop)
     for i in range(n):
         if alive[i]:
