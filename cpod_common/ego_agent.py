@@ -29,6 +29,7 @@ from .kinematics import PurePursuit
 from .messages import Control, Decision, PlannerStats, SensingMap, SensorFrame
 from .occluded_vehicles import UnseenVehicles
 from .perception import merge_maps
+from .pomdp.belief import systematic_resample
 from .pomdp.despot import Despot, DespotConfig
 from .road_context import RoadContext
 from .scenarios import Scenario, VehicleInit
@@ -63,6 +64,9 @@ class PlannerConfig:
     # default is "hypotheses", chosen on the development seeds 0-99 (README: Results)
     occlusion: str = "hypotheses"
     track_memory_s: float = 6.0  # "hypotheses": a tracked vehicle unseen this long leaves the model [s]
+    # "hypotheses": the search's K particles are resampled from M·K candidates weighed by the IOV's behaviour
+    # (sampling-importance-resampling), so that the few draws that explain its braking are not lost among K
+    candidates_per_scenario: int = 1  # M; 1: the K draws and their weights go to the search as they are
     model: CpodConfig = field(default_factory=CpodConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)
 
@@ -85,6 +89,8 @@ class PlannerConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"planner.{k}: expected a number, got {v!r}")
             kw[k] = int(v) if isinstance(default, int) or k == "max_trials" else float(v)
+        if kw.get("candidates_per_scenario", 1) < 1:
+            raise ValueError(f"planner.candidates_per_scenario: expected at least 1, got {kw['candidates_per_scenario']}")
         if kw.get("max_trials", 1) is not None and kw.get("max_trials", 1) <= 0:
             kw["max_trials"] = None  # 0 in a file means: use the wall-time budget
         return cls(model=model, belief=belief, **kw)
@@ -201,8 +207,7 @@ class EgoAgent:
         cpod_pin = self._pinned_cpod(objects)
         model = CpodModel(ctx, self.tables, self.cfg.model, self.cfg.discount, pinned_cpod=cpod_pin)
         rng = np.random.default_rng([self.seed, PLANNER_STREAM, frame.tick])
-        particles = model.initial_particles(self.cfg.num_scenarios, rng)
-        weights = self._behaviour_weights(model, particles, frame) if self.unseen is not None else None
+        particles, weights = self._particles(model, rng, frame)
         solver = Despot(model, DespotConfig(
             num_scenarios=self.cfg.num_scenarios, search_depth=self.cfg.search_depth, xi=self.cfg.xi,
             pruning_constant=self.cfg.pruning_constant, time_per_move=self.cfg.time_per_move,
@@ -249,6 +254,20 @@ class EgoAgent:
         self.unseen.update(self.period, views)
         return ego_view
 
+    def _particles(self, model: CpodModel, rng: np.random.Generator, frame: SensorFrame):
+        """The search's K particles and their weights (None: uniform). "hypotheses" weighs them by the IOV's
+        behaviour; with ``candidates_per_scenario`` M > 1 it draws M·K and resamples K of them by weight
+        (systematic resampling), so the search gets K equally weighted particles."""
+        k = self.cfg.num_scenarios
+        if self.unseen is None:
+            return model.initial_particles(k, rng), None
+        m = self.cfg.candidates_per_scenario
+        particles = model.initial_particles(k * m, rng)
+        weights = self._behaviour_weights(model, particles, frame)
+        if weights is None or m == 1:
+            return particles[:k], weights
+        return particles[systematic_resample(weights, k, rng)], None
+
     def _behaviour_weights(self, model: CpodModel, particles, frame: SensorFrame):
         """Occlusion "hypotheses": weigh the particles by the IOV's acceleration since the last decision (what it
         brakes for is what it sees), when the IOV was in the extended map both times."""
@@ -265,7 +284,8 @@ class EgoAgent:
     def _with_unseen(self, ctx: PlanningContext, frame: SensorFrame, objects, ego_view) -> PlanningContext:
         rng = np.random.default_rng([self.seed, UNSEEN_STREAM, frame.tick])
         seen = {o.id for o in objects}
-        extra = self.unseen.vehicles(rng, self.cfg.num_scenarios, self.beliefs, seen, self.s,
+        k = self.cfg.num_scenarios * self.cfg.candidates_per_scenario
+        extra = self.unseen.vehicles(rng, k, self.beliefs, seen, self.s,
                                      (frame.own.x, frame.own.y), ego_view, self.period, self.cfg.relevance_m)
         return dataclasses.replace(ctx, vehicles=ctx.vehicles + tuple(extra), sight=self.unseen.sight)
 

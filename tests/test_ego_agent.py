@@ -117,6 +117,22 @@ def test_same_seed_and_trial_budget_give_identical_decisions(t_junction, tj_ctx)
     assert c.trajectory != a.trajectory
 
 
+def test_resampled_candidates_decide_the_same_for_the_same_seed_and_differ_from_the_weighed_draws(single_lane):
+    sc = short(single_lane, 9.0)  # the front vehicle stops at 4-7 s: the IOV brakes before the end
+    ctx = RoadContext.build(single_lane)
+    strip = lambda ds: [dataclasses.replace(d, planner=dataclasses.replace(d.planner, time_s=0.0)) for d in ds]
+    m4 = dataclasses.replace(sc, planner={"candidates_per_scenario": 4})
+    a, b = run(m4, 1, "cpod", ctx), run(m4, 1, "cpod", ctx)
+    assert strip(a.decisions) == strip(b.decisions) and a.trajectory == b.trajectory
+    weighed = run(dataclasses.replace(sc, planner={"candidates_per_scenario": 1}), 1, "cpod", ctx)
+    assert [d.planner.lower for d in weighed.decisions] != [d.planner.lower for d in a.decisions]
+
+
+def test_candidates_per_scenario_below_one_is_refused():
+    with pytest.raises(ValueError, match="planner.candidates_per_scenario: expected at least 1, got 0"):
+        PlannerConfig.from_table({"candidates_per_scenario": 0})
+
+
 def test_cpw_is_always_active_and_the_rule_follows_the_iov(t_junction, tj_ctx):
     sc = short(t_junction, 4.0)
     cpw = run(sc, 0, "cpw", tj_ctx)
