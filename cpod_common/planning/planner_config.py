@@ -40,6 +40,9 @@ class PlannerConfig:
     # default is "hypotheses", chosen on the development seeds 0-99 (README: Results)
     occlusion: str = "hypotheses"
     track_memory_s: float = 6.0  # "hypotheses": a tracked vehicle unseen this long leaves the model [s]
+    # "hypotheses": the search's K particles are resampled from M·K candidates weighed by the IOV's behaviour
+    # (sampling-importance-resampling), so that the few draws that explain its braking are not lost among K
+    candidates_per_scenario: int = 1  # M; 1: the K draws and their weights go to the search as they are
     model: CpodConfig = field(default_factory=CpodConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)
 
@@ -62,6 +65,8 @@ class PlannerConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"planner.{k}: expected a number, got {v!r}")
             kw[k] = int(v) if isinstance(default, int) or k == "max_trials" else float(v)
+        if kw.get("candidates_per_scenario", 1) < 1:
+            raise ValueError(f"planner.candidates_per_scenario: expected at least 1, got {kw['candidates_per_scenario']}")
         if kw.get("max_trials", 1) is not None and kw.get("max_trials", 1) <= 0:
             kw["max_trials"] = None  # 0 in a file means: use the wall-time budget
         return cls(model=model, belief=belief, **kw)
