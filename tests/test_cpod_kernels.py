@@ -25,8 +25,12 @@ def test_split_groups_refines_by_observation_and_numbers_densely():
     groups = np.array([0, 0, 0, 1, 1, 2, 2], dtype=np.int64)
     obs = np.array([5, 7, 5, 5, 5, 9, 9], dtype=np.int64)
     alive = np.array([True, True, True, True, True, False, True])
-    n = kernels._split_groups(groups, obs, alive)
+    size = kernels._table_size(len(groups))
+    slots = [np.full(size, 99, dtype=np.int64) for _ in range(3)]  # work arrays left dirty by an earlier call
+    again = groups.copy()
+    n = kernels._split_groups(groups, obs, alive, *slots)
     assert n == 4
+    assert kernels._split_groups(again, obs, alive, *slots) == 4 and again.tolist() == groups.tolist()  # reused
     kept = groups[alive]
     assert sorted(set(kept.tolist())) == [0, 1, 2, 3]
     # the same (group, observation) shares a number, and nothing else does
