@@ -24,6 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..world import give_way
 from ..world.intention import Intention
 
 # the CpodConfig fields in P, in this order (CpodModel builds P from them)
@@ -40,6 +41,7 @@ AGGRESSIVE = int(Intention.AGGRESSIVE)
 GRID_INV = 2.0  # 1 / cpod_model.GRID
 EGO_EXIT_MARGIN_M = 2.5  # the ego waits for a vehicle until it is this far past the zone's exit [m]
 APPROACH_M = 80.0  # a vehicle farther than this from a zone does not count as approaching it [m]
+STOP_MARGIN_M = 1.0  # a vehicle that gives way stops this far before the zone [m]
 MAX_OBS_SLOTS = 10  # 6 bits a vehicle: at most 10 speeds fit an int64 key
 TWO53 = 9007199254740992.0  # 2**53
 INF = np.inf
@@ -63,12 +65,6 @@ def _uniform(u, col):
     bits and the column (1-based), so every vehicle's draws are independent and fixed by the scenario."""
     x = _mix(np.uint64(u * TWO53) + np.uint64(col) * np.uint64(0x9E3779B97F4A7C15))
     return np.float64(x >> np.uint64(11)) / TWO53
-
-
-@inlined
-def _time_to_cover(distance, v, accel):
-    d = max(distance, 0.0)
-    return (math.sqrt(v * v + 2.0 * accel * d) - v) / accel
 
 
 @inlined
@@ -123,28 +119,34 @@ def _sees(o, k, S, R, k1, offset, shared, L, sight, sight_inv):
     return True
 
 
+_stop_point = inlined(give_way.stop_point)
+_clear_time = inlined(give_way.clear_time)
+_must_wait_for = inlined(give_way.must_wait_for)
+
+
 @inlined
 def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin, offset, shared, sight, sight_inv):
-    """Where joint vehicle ``i`` must stop to give way (inf when its way is clear): before each zone where it
-    must yield, if it has not passed that stop point and some vehicle on the other route is within
-    ``exit_margin`` [m] past the zone's exit or approaching it, and would reach it before ``i`` (accelerating
-    at ``accel``) has cleared it, plus ``yield_margin`` [s]. With a sight table, only a vehicle that ``i`` sees
-    counts: a driver gives way to what it sees (the IOV to the main-road vehicle once past the corner)."""
+    """Where joint vehicle ``i`` must stop to give way (inf when its way is clear): the rule of
+    :mod:`cpod_common.world.give_way` at every zone where it must yield and has not committed, with the model's
+    constants (no point of no return, no speed cap while clearing, vehicles as points on the other route,
+    ``exit_margin`` [m] past its exit, ``APPROACH_M`` before its entry), accelerating at ``accel``. With a sight
+    table, only a vehicle that ``i`` sees counts: a driver gives way to what it sees (the IOV to the main-road
+    vehicle once past the corner)."""
     stop = INF
     for z in range(zones.shape[0]):
         if zones[z, 6] == 0.0 or R[i] != np.int64(zones[z, 0]):
             continue
-        stop_z = zones[z, 2] - 1.0 - 0.5 * L
-        if not S[i] < stop_z + 0.5:
+        stop_z = _stop_point(S[i], V[i], L, zones[z, 2], STOP_MARGIN_M, INF)
+        if stop_z == INF:
             continue
-        t_clear = _time_to_cover(zones[z, 3] - S[i] + 0.5 * L, V[i], accel)
+        t_clear = _clear_time(S[i], V[i], L, zones[z, 3], accel, INF)
         q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
         for k in range(len(S)):
-            if R[k] == q and S[k] < exit_q + exit_margin and enter_q - S[k] < APPROACH_M:
-                if max(enter_q - S[k], 0.0) / max(V[k], 0.5) < t_clear + yield_margin and (
-                        sight_inv == 0.0 or _sees(i, k, S, R, len(S), offset, shared, L, sight, sight_inv)):
-                    stop = min(stop, stop_z)
-                    break
+            if R[k] == q and _must_wait_for(S[k], V[k], 0.0, enter_q, exit_q, t_clear, exit_margin, APPROACH_M,
+                                             yield_margin) and (
+                    sight_inv == 0.0 or _sees(i, k, S, R, len(S), offset, shared, L, sight, sight_inv)):
+                stop = min(stop, stop_z)
+                break
     return stop
 
 

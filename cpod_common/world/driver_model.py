@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import wrap_angle
+from .give_way import INF, clear_time, must_wait_for, stop_point
 from .intention import SPEED_FACTOR, Intention
 from .roads import RoadNetwork, Route
 
@@ -56,17 +57,6 @@ def along(route: Route, obj: Perceived, params: DriverParams, s_hint: float | No
     if abs(float(wrap_angle(obj.heading - route.line.heading_at(s)))) > params.max_heading_error:
         return None
     return s
-
-
-def time_to_cover(distance: float, speed: float, accel: float, v_max: float) -> float:
-    """Time [s] to drive ``distance`` [m] from ``speed`` accelerating at ``accel`` up to ``v_max``."""
-    if distance <= 0:
-        return 0.0
-    v_max = max(v_max, speed, 0.5)
-    d_acc = (v_max**2 - speed**2) / (2 * accel)
-    if distance <= d_acc:
-        return (-speed + np.sqrt(speed**2 + 2 * accel * distance)) / accel
-    return (v_max - speed) / accel + (distance - d_acc) / v_max
 
 
 class DriverModel:
@@ -129,27 +119,23 @@ class DriverModel:
         return best, v_lead
 
     def _yield_point(self, s: float, v: float, others: list[Perceived]) -> float | None:
-        """Where to stop to give way at the next zone, or None when the way is clear (or it is too late)."""
+        """Where to stop to give way at the next zone, or None when the way is clear (or it is too late): the
+        rule of :mod:`cpod_common.world.give_way`, with the driver's constants and the objects it perceives."""
         p = self.params
         for zone in self.zones:
             enter, exit_, other_id, o_enter, o_exit = zone.on(self.route.id)
             if s > exit_ or not zone.must_yield(self.route.id):
                 continue
-            stop = enter - p.stop_margin - 0.5 * self.length
-            if s > stop + 0.5:  # already committed to the zone
-                return None
-            # the point of no return: the zone cannot be stopped for at the maximum deceleration
-            if v**2 / (2.0 * p.max_decel) > stop - s + 0.5:
+            stop = stop_point(s, v, self.length, enter, p.stop_margin, p.max_decel)
+            if stop == INF:  # committed to the zone
                 return None
             other = self.network.routes[other_id]
-            t_clear = time_to_cover(exit_ - s + 0.5 * self.length, v, p.max_accel,
-                                    self.speed_target(enter) or self.route.speed_limit(enter))
+            t_clear = clear_time(s, v, self.length, exit_, p.max_accel,
+                                 self.speed_target(enter) or self.route.speed_limit(enter))
             for obj in others:
                 so = along(other, obj, p, s_hint=o_enter)
-                if so is None or so > o_exit + 0.5 * obj.length or o_enter - so > p.look_ahead:
-                    continue
-                eta = max(o_enter - so - 0.5 * obj.length, 0.0) / max(obj.speed, 0.5)
-                if eta < t_clear + p.yield_margin:
+                if so is not None and must_wait_for(so, obj.speed, 0.5 * obj.length, o_enter, o_exit, t_clear, 0.0,
+                                                    p.look_ahead, p.yield_margin):
                     return stop
             return None
         return None
