@@ -53,7 +53,10 @@ def attacked_run(folder: Path, tag: str, *hostile_args: str, mode: str = MODE, s
 def assert_same_run(attacked: dict, clean: dict) -> None:
     """Decisions tick by tick, the Controls applied and every metric are those of the clean run."""
     a, c = dict(attacked), dict(clean)
-    assert strip_wall(a.pop("decisions")) == strip_wall(c.pop("decisions"))
+    da, dc = strip_wall(a.pop("decisions")), strip_wall(c.pop("decisions"))
+    first = next((i for i, (x, y) in enumerate(zip(da, dc)) if x != y), min(len(da), len(dc)))
+    assert da == dc, (f"{len(da)} decisions against the clean run's {len(dc)}; the first that differs, #{first}:\n"
+                      f"attacked {da[first] if first < len(da) else None}\nclean    {dc[first] if first < len(dc) else None}")
     assert a["controls_digest"] == c["controls_digest"]
     common = {k: v for k, v in a.items() if k not in ENGINE_ONLY}
     assert common == {k: v for k, v in c.items() if k not in ENGINE_ONLY}
