@@ -49,7 +49,7 @@ def rule_groups(scenario, ns: str = DEPLOYMENT_NS, latency_probe: bool = False) 
             _rule("manifest: answered", "egress", ["reply", "declare_queryable"], [f"{ns}/world/manifest"])]),
     ]
     world_out = [f"{ns}/world/tick", f"{ns}/world/truth", f"{ns}/vehicle/*/sensors"]
-    world_in = [f"{ns}/vehicle/*/control", f"{ns}/vehicle/*/decision", f"{ns}/v2v/stats"]
+    world_in = [f"{ns}/vehicle/*/control", f"{ns}/vehicle/*/decision", f"{ns}/v2v/stats", f"{ns}/v2v/uplink"]
     groups.append(("world", [
         _rule("world: put", "ingress", ["put"], world_out),
         _rule("world: matched", "egress", ["declare_subscriber"], world_out),
@@ -58,7 +58,7 @@ def rule_groups(scenario, ns: str = DEPLOYMENT_NS, latency_probe: bool = False) 
         _rule("world: token", "ingress", ["liveliness_token"], [f"{alive}/world/world/*"]),
         _rule("world: manifest", "ingress", ["declare_queryable", "reply"], [f"{ns}/world/manifest"]),
         _rule("world: manifest asked", "egress", ["query"], [f"{ns}/world/manifest"])]))
-    bridge_out = [f"{ns}/v2v/rx/*/*", f"{ns}/v2v/stats"]
+    bridge_out = [f"{ns}/v2v/rx/*/*", f"{ns}/v2v/stats", f"{ns}/v2v/uplink"]
     bridge_in = [f"{ns}/world/tick", f"{ns}/world/truth", f"{ns}/vehicle/*/control", f"{ns}/v2v/tx/*",
                  f"{ns}/v2v/request/*"]
     groups.append(("V2V bridge (the radio channel; part of the environment: it takes the link range from the "
@@ -68,7 +68,7 @@ def rule_groups(scenario, ns: str = DEPLOYMENT_NS, latency_probe: bool = False) 
         _rule("bridge: subscribe", "ingress", ["declare_subscriber"], bridge_in),
         _rule("bridge: receive", "egress", ["put"], bridge_in),
         _rule("bridge: token", "ingress", ["liveliness_token"], [f"{alive}/v2v_bridge/v2v_bridge/*"])]))
-    every_in = [f"{ns}/world/tick", f"{ns}/v2v/stats"] + ([f"{ns}/bench/raw/*"] if latency_probe else [])
+    every_in = [f"{ns}/world/tick", f"{ns}/v2v/stats", f"{ns}/v2v/uplink"] + ([f"{ns}/bench/raw/*"] if latency_probe else [])
     # the world and the bridge subscribe to vehicle/*/control, the bridge to v2v/request/*: a vehicle's
     # publishers on those keys are matched only once that declaration reaches it (it learns that someone
     # listens, nothing more)

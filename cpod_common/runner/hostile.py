@@ -14,7 +14,7 @@ From world tick ``--start-tick`` on, for every tick it puts one message on each 
 in turn from the corpus:
 
 ``truncated`` (a valid message cut short), ``random_bytes``, ``wrong_type`` (a field of the wrong type),
-``nan_inf``, ``huge_array`` (600 entries, over the 512 allowed), ``unknown_schema`` (``v`` not 1), ``wrong_kind``
+``nan_inf``, ``huge_array`` (600 entries, over the 512 allowed), ``unknown_schema`` (``v`` not the schema's), ``wrong_kind``
 (a valid message of another kind; on map keys an unsigned SensingMap), and valid messages with a
 ``wrong_sender``, a ``wrong_tick`` (1000 ticks ahead) or an ``old_tick`` (20 ticks back; on map keys a genuine
 signed map of then, replayed); on map keys also ``forged`` (a fresh map signed by the publisher's own key);
@@ -23,7 +23,7 @@ and once every 25 ticks one ``too_large`` payload (over 1 MiB) on one key in tur
 Target keys: every vehicle's sensors and control (and, on one session, the control key of a vehicle that does
 not exist: no user of a closed run may put there), the ego's decision, the tx key of every connected vehicle,
 the rx key of every link, every vehicle's link request key (a request signed by an impostor, or a genuine one
-replayed), stats, tick and truth.
+replayed), stats, uplink, tick and truth.
 
 ``--impostor``: only ``forged`` maps, on ``v2v/rx/<ego>/<src>`` and ``v2v/tx/<src>`` of every connected
 ``src``: the newest genuine map of the source with its positions moved 5 m, the next seq and time, signed by
@@ -62,9 +62,9 @@ from ..planning.planner_config import load_scenario
 from ..world import scenarios
 from ..wire.keys import Keys
 from ..wire.liveliness import token_key
-from ..wire.messages import (MAX_PAYLOAD, Control, Decision, GroundTruth, LinkRequest, LinkStats, MessageError, ObjectState,
-                       OwnState, PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick, VehicleTruth, decode_as,
-                       encode)
+from ..wire.messages import (MAX_PAYLOAD, SCHEMA_VERSION, Control, Decision, GroundTruth, LinkRequest, LinkStats,
+                             MessageError, ObjectState, OwnState, PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick,
+                             UplinkStats, VehicleTruth, decode_as, encode)
 from ..wire.transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
                         is_put, log, open_session, payload, resolve)
 
@@ -73,6 +73,7 @@ SERVICE = "hostile"
 MAX_BACKLOG = 4  # with more events than this queued, the tick in hand is skipped: the attack keeps up with the run
 GENERIC = ("truncated", "random_bytes", "wrong_type", "nan_inf", "huge_array", "unknown_schema", "wrong_kind")
 SEMANTIC = ("wrong_sender", "wrong_tick", "old_tick")
+REPORTS = (LinkStats, UplinkStats)  # the bridge's reports: valid ones are made by Hostile.report
 MAP_ONLY = ("forged",)
 AHEAD = 1000  # wrong_tick: this many ticks ahead (never a tick any service waits for)
 BACK = 20  # old_tick: this many ticks back
@@ -103,7 +104,8 @@ class Corpus:
         t += [(self.keys.v2v_tx(s), "tx", SignedMapT, s) for s in self.connected]
         t += [(self.keys.v2v_rx(d, s), "rx", SignedMapT, s) for s in self.connected for d in self.ids if d != s]
         t += [(self.keys.v2v_request(v), "request", SignedRequestT, v) for v in self.ids]
-        t += [(self.keys.v2v_stats(), "stats", LinkStats, None), (self.keys.tick(), "tick", Tick, None),
+        t += [(self.keys.v2v_stats(), "stats", LinkStats, None), (self.keys.v2v_uplink(), "uplink", UplinkStats, None),
+              (self.keys.tick(), "tick", Tick, None),
               (self.keys.truth(), "truth", GroundTruth, None)]
         self.targets = t
 
@@ -128,10 +130,8 @@ class Corpus:
             return Control(who, tick, float(rng.uniform(-3, 3)), 0.0)
         if typ is Decision:
             return Decision(who, tick, t, "ACCELERATE", "ACTIVE", None, {}, PlannerStats(1, 0.0, 0.0, 0.0, 0.0))
-        if typ is LinkStats:
-            src = sender or str(rng.choice(self.connected))
-            dst = str(rng.choice([v for v in self.ids if v != src]))
-            return LinkStats(src, dst, tick, 10**9, 10**6, 10**5, 0)
+        if typ in REPORTS:
+            return self.report(typ, sender or str(rng.choice(self.connected)), tick, rng)
         if typ is Tick:
             return Tick(tick, t, self.dt, True)
         if typ is GroundTruth:
@@ -143,6 +143,12 @@ class Corpus:
         if typ is SignedRequestT:  # every connected source it may ask for, from the next tick on
             return LinkRequest(who, tick + 1, t, tick + 1, tuple(v for v in self.connected if v != who))
         raise AssertionError(typ)
+
+    def report(self, typ, src: str, tick: int, rng):
+        """A bridge report of ``typ`` (LinkStats to another vehicle, or UplinkStats) for ``src``, with huge counts."""
+        if typ is UplinkStats:
+            return UplinkStats(src, tick, 10**9, 10**6, 10**5)
+        return LinkStats(src, str(rng.choice([v for v in self.ids if v != src])), tick, 10**9, 10**6, 10**5, 0)
 
     def encoded(self, typ, vid, tick, rng, sender=None, signed=True) -> bytes:
         msg = self.valid(typ, vid, tick, rng, sender)
@@ -170,7 +176,7 @@ class Corpus:
         if kind in ("wrong_type", "nan_inf", "huge_array", "unknown_schema"):
             wire = self.wire(typ, vid, cur, rng)
             if kind == "unknown_schema":
-                wire["v"] = [0, 2, 99, "1"][int(rng.integers(4))]
+                wire["v"] = [0, SCHEMA_VERSION + 1, 99, str(SCHEMA_VERSION)][int(rng.integers(4))]
             elif kind == "huge_array":
                 self.huge(wire, typ)
             else:
@@ -178,15 +184,14 @@ class Corpus:
             return msgpack.packb(wire, use_bin_type=True)
         if kind == "wrong_sender":
             if typ is LinkStats:
-                m = LinkStats("mallory", str(rng.choice(self.ids)), cur, 10**9, 10**6, 10**5, 0)
-                return encode(m)
+                return encode(LinkStats("mallory", str(rng.choice(self.ids)), cur, 10**9, 10**6, 10**5, 0))
+            if typ is UplinkStats:
+                return encode(UplinkStats("mallory", cur, 10**9, 10**6, 10**5))
             return self.encoded(typ, vid, cur + 1, rng, sender=self.other(vid, rng))
         if kind == "wrong_tick":
             tick = cur + AHEAD + int(rng.integers(100))
-            if typ is LinkStats:
-                src = str(rng.choice(self.connected))
-                return encode(LinkStats(src, str(rng.choice([v for v in self.ids if v != src])), tick, 10**9, 10**6,
-                                        10**5, 0))
+            if typ in REPORTS:
+                return encode(self.report(typ, str(rng.choice(self.connected)), tick, rng))
             return self.encoded(typ, vid, tick, rng)
         if kind == "old_tick":
             if cur < BACK:
@@ -198,10 +203,8 @@ class Corpus:
                 old = self.captured.get(vid, {})
                 seqs = [s for s in old if s <= cur - BACK]
                 return old[max(seqs)] if seqs else None
-            if typ is LinkStats:
-                src = str(rng.choice(self.connected))
-                return encode(LinkStats(src, str(rng.choice([v for v in self.ids if v != src])), cur - BACK, 10**9,
-                                        10**6, 10**5, 0))
+            if typ in REPORTS:
+                return encode(self.report(typ, str(rng.choice(self.connected)), cur - BACK, rng))
             return self.encoded(typ, vid, cur - BACK, rng)
         if kind == "forged" and typ is SignedRequestT:
             return self.forged_request(vid, cur, rng)

@@ -9,7 +9,8 @@ runs can share one Zenoh network::
     {ns}/v2v/tx/{src}               vehicle -> bridge  SensingMap (sent)
     {ns}/v2v/rx/{dst}/{src}         bridge -> vehicle  SensingMap (delivered)
     {ns}/v2v/request/{dst}          vehicle -> bridge  LinkRequest (signed): the maps it wants
-    {ns}/v2v/stats                  bridge -> all      LinkStats
+    {ns}/v2v/stats                  bridge -> all      LinkStats: per link, once a tick is delivered
+    {ns}/v2v/uplink                 bridge -> all      UplinkStats: per source, once a tick is settled
     {ns}/world/tick                 world -> all       Tick
     {ns}/world/truth                world -> recorders GroundTruth
     {ns}/world/manifest             queryable (world)  RunManifest: asked with the asker's, answered with the run's
@@ -97,6 +98,9 @@ class Keys:
 
     def v2v_stats(self) -> str:
         return f"{self.ns}/v2v/stats"
+
+    def v2v_uplink(self) -> str:
+        return f"{self.ns}/v2v/uplink"
 
     # --- world ----------------------------------------------------------
     def tick(self) -> str:

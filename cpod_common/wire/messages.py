@@ -68,12 +68,12 @@ __all__ = [
     "ID_PATTERN", "ACC_ACTIONS", "CPOD_ACTIONS", "INTENTIONS", "TRUTH_INTENTIONS",
     "MessageError", "is_valid_id",
     "ObjectState", "SensorSpec", "SensingMap", "OwnState", "SensorFrame",
-    "Control", "Tick", "PlannerStats", "Decision", "LinkStats", "LinkRequest",
+    "Control", "Tick", "PlannerStats", "Decision", "LinkStats", "UplinkStats", "LinkRequest",
     "VehicleTruth", "GroundTruth", "RunManifest", "Message", "MESSAGE_TYPES",
     "encode", "decode", "decode_as", "validate",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the bridge's uplink report is UplinkStats, no longer a LinkStats to "v2v_bridge"
 MAX_PAYLOAD = 1 << 20          # bytes per encoded message
 MAX_ITEMS = 512                # entries per list / map field
 MAX_ID_LEN = 64
@@ -644,6 +644,8 @@ class Decision:
 @_message()
 @dataclass(frozen=True, slots=True)
 class LinkStats:
+    """The bridge's report of the link ``src`` -> ``dst`` (two vehicles) once it has delivered tick ``tick``:
+    what it has delivered on it (the metered cost of communication) and dropped."""
     src: Id
     dst: Id
     tick: TickNo
@@ -651,6 +653,18 @@ class LinkStats:
     bytes_tick: Count
     messages: Count
     dropped: Count
+
+
+@_message()
+@dataclass(frozen=True, slots=True)
+class UplinkStats:
+    """The bridge's uplink report of source ``src`` once it has settled tick ``tick``: its links for that tick
+    are (un)declared, so ``src`` may send its map; and what the bridge has taken from it so far."""
+    src: Id
+    tick: TickNo
+    bytes_total: Count
+    bytes_tick: Count
+    messages: Count
 
 
 def _check_request(r: "LinkRequest") -> None:
@@ -714,7 +728,7 @@ class RunManifest:
 
 
 Message = Union[ObjectState, SensorSpec, SensingMap, OwnState, SensorFrame, Control, Tick,
-                PlannerStats, Decision, LinkStats, LinkRequest, VehicleTruth, GroundTruth, RunManifest]
+                PlannerStats, Decision, LinkStats, UplinkStats, LinkRequest, VehicleTruth, GroundTruth, RunManifest]
 MESSAGE_TYPES: tuple[type, ...] = tuple(_STRUCTS)
 
 M = TypeVar("M")

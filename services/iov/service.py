@@ -40,8 +40,8 @@ from cpod_common.wire import signing
 from cpod_common.wire.keys import Keys
 from cpod_common.wire.liveliness import roster_of, token_key
 from cpod_common.runner.run_manifest import agree_with_world, manifest_of
-from cpod_common.wire.messages import (LinkRequest, LinkStats, MessageError, SensingMap, SensorFrame, Tick, decode_as,
-                                  encode, tick_out_of_order)
+from cpod_common.wire.messages import (LinkRequest, LinkStats, MessageError, SensingMap, SensorFrame, Tick, UplinkStats,
+                                       decode_as, encode, tick_out_of_order)
 from cpod_common.wire.rejections import Rejections
 from cpod_common.wire.roster import Member
 from cpod_common.runner.service_agents import AgentUnavailable, make_agent
@@ -51,7 +51,8 @@ from cpod_common.wire.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceP
                                    stay_while, writable_out_dir)
 
 SERVICE = "iov"
-KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "map": "rx", "raw": "raw", "alive": "alive"}
+KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "uplink": "uplink", "map": "rx", "raw": "raw",
+             "alive": "alive"}
 REALTIME_WAIT_SHARE = 0.3  # realtime: wait at most this share of a tick for the bridge [dt]
 AFTER_RUN_S = 30.0  # after the run, a vehicle waits at most this long for the world to go [s]
 
@@ -111,7 +112,8 @@ class VehicleNode:
         self.raw_pub = session.declare_publisher(bench_raw_key(keys, vid)) if self.connected and latency_probe else None
         self.subs = [session.declare_subscriber(keys.sensors(vid), self.inbox.handler("frame")),
                      session.declare_subscriber(keys.tick(), self.inbox.handler("tick")),
-                     session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats"))]
+                     session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats")),
+                     session.declare_subscriber(keys.v2v_uplink(), self.inbox.handler("uplink"))]
         if latency_probe:
             self.subs.append(session.declare_subscriber(f"{keys.ns}/bench/raw/*", self.inbox.handler("raw")))
         self.subs.append(session.liveliness().declare_subscriber(  # timed on arrival: the main thread may be planning
@@ -150,6 +152,8 @@ class VehicleNode:
                 self.on_tick(decode_as(payload(value), Tick))
             elif kind == "stats":
                 self.on_stats(decode_as(payload(value), LinkStats))
+            elif kind == "uplink":
+                self.on_uplink(decode_as(payload(value), UplinkStats))
             elif kind == "map":
                 self.on_map(*value)
             elif kind == "alive":
@@ -184,16 +188,23 @@ class VehicleNode:
         else:
             self.next_frame = frame
 
+    def on_uplink(self, up: UplinkStats) -> None:
+        """The bridge has settled tick ``up.tick`` for source ``up.src``: this vehicle's own may send its map."""
+        if up.src not in self.sources:
+            self.rejected.add("uplink", "wrong_sender", f"UplinkStats of {up.src!r}")
+        elif up.tick > self.world_tick + 1:
+            self.rejected.add("uplink", "wrong_tick", f"UplinkStats of tick {up.tick} at world tick {self.world_tick}")
+        elif up.src == self.vid:
+            if up.tick <= self.uplink_report:
+                self.rejected.add("uplink", "replay", f"uplink report {up.tick} after {self.uplink_report}")
+            else:
+                self.uplink_report = up.tick
+
     def on_stats(self, st: LinkStats) -> None:
-        if st.src not in self.sources or st.src == st.dst or (st.dst != BRIDGE_ID and st.dst not in self.ids):
+        if st.src not in self.sources or st.src == st.dst or st.dst not in self.ids:
             self.rejected.add("stats", "wrong_sender", f"LinkStats {st.src!r} -> {st.dst!r}")
         elif st.tick > self.world_tick + 1:
             self.rejected.add("stats", "wrong_tick", f"LinkStats of tick {st.tick} at world tick {self.world_tick}")
-        elif st.dst == BRIDGE_ID and st.src == self.vid:
-            if st.tick <= self.uplink_report:
-                self.rejected.add("stats", "replay", f"uplink report {st.tick} after {self.uplink_report}")
-            else:
-                self.uplink_report = st.tick
         elif st.dst == self.vid:
             if st.tick < self.tick:  # a tick already acted on
                 self.rejected.add("stats", "late", f"link report {st.src} {st.tick} at tick {self.tick}")

@@ -11,7 +11,7 @@ timing"):
 - **settle k** (once every vehicle's Control k-1 has arrived here; or the world's Tick k has, plus the wait
   of one tick timeout, when the world went on without a vehicle): take the requests due and the matching
   status of every rx publisher, (un)declare the tx subscriptions, then put one uplink report
-  ``LinkStats(src, "v2v_bridge", k)`` per connected source. A source handles its frame k only after its
+  ``UplinkStats(src, k)`` per connected source (on ``v2v/uplink``). A source handles its frame k only after its
   report, by which time it has seen the bridge's tx declaration (same link, sent earlier).
 - **deliver k** (once the truth k and the map k of every subscribed source are here): apply the link model
   (:mod:`cpod_common.world.link_model`; range from the world's truth, see below), put the delivered maps on rx, then
@@ -41,8 +41,8 @@ from cpod_common.wire import signing
 from cpod_common.wire.keys import Keys
 from cpod_common.world.link_model import Link, link_rng
 from cpod_common.wire.liveliness import roster_of, token_key
-from cpod_common.wire.messages import (Control, GroundTruth, LinkStats, MessageError, Tick, decode_as, encode,
-                                  tick_out_of_order)
+from cpod_common.wire.messages import (Control, GroundTruth, LinkStats, MessageError, Tick, UplinkStats, decode_as,
+                                       encode, tick_out_of_order)
 from cpod_common.wire.rejections import Rejections
 from cpod_common.wire.roster import Member
 from cpod_common.runner.run_manifest import agree_with_world, manifest_of
@@ -142,6 +142,7 @@ class Bridge:
         self.unrequested: set[tuple[str, str]] = set()  # links matched at the last settle that nobody asked for
         # wiring
         self.stats_pub = session.declare_publisher(keys.v2v_stats())
+        self.uplink_pub = session.declare_publisher(keys.v2v_uplink())
         self.rx_pubs = {(s, d): session.declare_publisher(keys.v2v_rx(d, s)) for (s, d) in self.links}
         self.tx_subs: dict[str, object] = {}
         self.subs = [session.declare_subscriber(keys.v2v_request_all(), self.inbox.handler("request")),
@@ -276,7 +277,7 @@ class Bridge:
         self.expect = need if k % self.scenario.map_every == 0 else set()
         for src in self.sources:  # after the declarations: a source that gets this has seen them
             up = self.uplink[src]
-            self.stats_pub.put(encode(LinkStats(src, BRIDGE_ID, k, up[0], up[1], up[2], 0)))
+            self.uplink_pub.put(encode(UplinkStats(src, k, up[0], up[1], up[2])))
             up[1] = 0
         self.controls.pop(k - 1, None)
         for t in [t for t in self.tick_at if t < k]:

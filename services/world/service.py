@@ -40,7 +40,8 @@ from cpod_common.wire import signing
 from cpod_common.wire.keys import Keys
 from cpod_common.runner.launcher import WORLD_UP, RunLog, finite_or_null
 from cpod_common.wire.liveliness import roster_of, token_key
-from cpod_common.wire.messages import Control, Decision, LinkStats, MessageError, RunManifest, Tick, decode_as, encode
+from cpod_common.wire.messages import (Control, Decision, LinkStats, MessageError, RunManifest, Tick, UplinkStats,
+                                       decode_as, encode)
 from cpod_common.runner.metrics import RunRecorder
 from cpod_common.wire.rejections import Rejections, attacks_seen, summary as rejected_summary
 from cpod_common.wire.roster import WORLD, members
@@ -99,7 +100,8 @@ class WorldNode:
         self.error: str | None = None  # why the run ended early (the ego lost), or could not start
         self.wall_s: float | None = None
         self.rejected = Rejections(lambda text: log(SERVICE, text))  # docs/security.md
-        self.stats_tick: dict[tuple[str, str], int] = {}  # per link (or uplink), the newest LinkStats tick taken
+        self.stats_tick: dict[tuple[str, str], int] = {}  # per link, the newest LinkStats tick taken
+        self.uplink_tick: dict[str, int] = {}  # per source, the newest UplinkStats tick taken
         if out is not None:  # an earlier run's reports (rejected_entry waits for this run's)
             for name in [BRIDGE_REPORT] + [f"iov-{v}.json" for v in self.world.ids if v != self.ego]:
                 (out / name).unlink(missing_ok=True)
@@ -110,6 +112,7 @@ class WorldNode:
         self.subs = [session.declare_subscriber(keys.control_all(), self.inbox.handler("control")),
                      session.declare_subscriber(keys.decision(self.ego), self.inbox.handler("decision")),
                      session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats")),
+                     session.declare_subscriber(keys.v2v_uplink(), self.inbox.handler("uplink")),
                      session.liveliness().declare_subscriber(keys.alive_all(), self.inbox.handler("alive"),
                                                              history=True)]
         self.manifest = manifest_of(SERVICE, SERVICE, args, scenario)
@@ -161,6 +164,8 @@ class WorldNode:
                 self.on_decision(decode_as(payload(value), Decision))
             elif kind == "stats":
                 self.on_stats(decode_as(payload(value), LinkStats))
+            elif kind == "uplink":
+                self.on_uplink(decode_as(payload(value), UplinkStats))
             elif kind == "alive":
                 member = self.roster.member_of(value.key_expr, is_put(value), self.rejected)
                 token = None if member is None else (member.service, member.id)
@@ -221,11 +226,26 @@ class WorldNode:
         else:
             self.decisions[k] = d
 
+    def on_uplink(self, up: UplinkStats) -> None:
+        """The bridge has settled tick ``up.tick`` for source ``up.src``; after the done Tick, its last."""
+        if up.src not in self.sources:
+            self.rejected.add("uplink", "wrong_sender", f"UplinkStats of {up.src!r}")
+        elif up.tick > self.world.tick + 1:  # the bridge settles tick k + 1 once the Controls k are in
+            self.rejected.add("uplink", "wrong_tick", f"UplinkStats of tick {up.tick} at tick {self.world.tick}")
+        elif up.tick < self.world.tick - STATS_BEHIND:
+            self.rejected.add("uplink", "late", f"UplinkStats of tick {up.tick} at tick {self.world.tick}")
+        elif up.tick <= self.uplink_tick.get(up.src, -1):
+            self.rejected.add("uplink", "replay", f"UplinkStats of {up.src} of tick {up.tick} again")
+        else:
+            self.uplink_tick[up.src] = up.tick
+            if self.done_tick is not None and up.tick >= self.done_tick:
+                self.final_reports.add(up.src)
+
     def on_stats(self, st: LinkStats) -> None:
         link = (st.src, st.dst)
-        if st.src not in self.sources or st.src == st.dst or (st.dst != BRIDGE_ID and st.dst not in self.world.ids):
+        if st.src not in self.sources or st.src == st.dst or st.dst not in self.world.ids:
             self.rejected.add("stats", "wrong_sender", f"LinkStats {st.src!r} -> {st.dst!r}")
-        elif st.tick > self.world.tick + 1:  # the bridge reports tick k once the truth k is out (uplink: k + 1)
+        elif st.tick > self.world.tick + 1:  # the bridge reports tick k once the truth k is out
             self.rejected.add("stats", "wrong_tick", f"LinkStats of tick {st.tick} at tick {self.world.tick}")
         elif st.tick < self.world.tick - STATS_BEHIND:  # a replay of an old tick (the bridge is never this far behind)
             self.rejected.add("stats", "late", f"LinkStats of tick {st.tick} at tick {self.world.tick}")
@@ -233,11 +253,7 @@ class WorldNode:
             self.rejected.add("stats", "replay", f"LinkStats {st.src} -> {st.dst} of tick {st.tick} again")
         else:
             self.stats_tick[link] = st.tick
-            if st.dst == BRIDGE_ID:
-                if self.done_tick is not None and st.tick >= self.done_tick:
-                    self.final_reports.add(st.src)
-            else:
-                self.link_totals[link] = max(self.link_totals.get(link, 0), st.bytes_total)
+            self.link_totals[link] = max(self.link_totals.get(link, 0), st.bytes_total)
 
     def rejected_entry(self, ego: dict | None, wait: bool) -> dict:
         """``results.json``'s ``rejected``: per service {"<key>/<reason>": count} (None: no report), and the total.
@@ -423,8 +439,8 @@ class WorldNode:
     def reported_since(self, n: int) -> set[str]:
         """The sources whose uplink report of tick ``n`` or later is already here: with a vehicle lost, the bridge
         may have settled that tick before the done Tick (it waits for no Control of the vehicle lost)."""
-        stats = getattr(self, "stats_tick", {})
-        return {s for s in self.sources if stats.get((s, BRIDGE_ID), -1) >= n}
+        uplink = getattr(self, "uplink_tick", {})
+        return {s for s in self.sources if uplink.get(s, -1) >= n}
 
     def ego_report(self) -> dict | None:
         if self.out is None:
