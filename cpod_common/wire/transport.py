@@ -423,6 +423,16 @@ def await_token(session, key: str, startup: Startup, what: str, hint: str,
         startup.pause(0.2)
 
 
+def declare_publisher(session, key: str):
+    """A publisher of the run's protocol. Every message on it is part of the lockstep (a Tick, a frame, a Control,
+    a map, a report), so none may be lost on the way: Zenoh's default for a put is ``CongestionControl.DROP``,
+    which drops a sample when the queue towards a subscriber stays full for a millisecond (a flood through the
+    same router, a receiver busy planning). ``BLOCK`` makes the sender wait for room instead."""
+    import zenoh
+
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
 def declare_answer(session, key: str, answer: Callable[[bytes], bytes]):
     """A queryable on ``key``: each query's payload goes to ``answer``, whose bytes are the reply. It runs on
     Zenoh's thread: keep it short, and it must not raise (an error is swallowed, the query gets no reply)."""

@@ -46,9 +46,9 @@ from cpod_common.wire.rejections import Rejections
 from cpod_common.wire.roster import Member
 from cpod_common.runner.service_agents import AgentUnavailable, make_agent
 from cpod_common.wire.transport import (BRIDGE_ID, EXIT_STARTUP, Inbox, ServiceParser, Startup, add_after_world_arg,
-                                   add_clock_args, add_transport_args, await_token, close_session,
-                                   install_stop_signals, is_put, log, monotonic, open_session, parse_or_exit, payload,
-                                   stay_while, writable_out_dir)
+                                        add_clock_args, add_transport_args, await_token, close_session,
+                                        declare_publisher, install_stop_signals, is_put, log, monotonic, open_session,
+                                        parse_or_exit, payload, stay_while, writable_out_dir)
 
 SERVICE = "iov"
 KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "uplink": "uplink", "map": "rx", "raw": "raw",
@@ -105,11 +105,11 @@ class VehicleNode:
         self.world_alive = False  # the world's liveliness token is there
         self.lost: dict[str, dict] = {}  # the ones gone since: id -> {service, tick, monotonic, time}
         # wiring: publishers and subscribers first, the liveliness token last (peers see it after them)
-        self.control_pub = session.declare_publisher(keys.control(vid))
-        self.decision_pub = session.declare_publisher(keys.decision(vid)) if hasattr(agent, "last_decision") else None
-        self.tx_pub = session.declare_publisher(keys.v2v_tx(vid)) if self.connected else None
-        self.request_pub = session.declare_publisher(keys.v2v_request(vid))
-        self.raw_pub = session.declare_publisher(bench_raw_key(keys, vid)) if self.connected and latency_probe else None
+        self.control_pub = declare_publisher(session, keys.control(vid))
+        self.decision_pub = declare_publisher(session, keys.decision(vid)) if hasattr(agent, "last_decision") else None
+        self.tx_pub = declare_publisher(session, keys.v2v_tx(vid)) if self.connected else None
+        self.request_pub = declare_publisher(session, keys.v2v_request(vid))
+        self.raw_pub = declare_publisher(session, bench_raw_key(keys, vid)) if self.connected and latency_probe else None
         self.subs = [session.declare_subscriber(keys.sensors(vid), self.inbox.handler("frame")),
                      session.declare_subscriber(keys.tick(), self.inbox.handler("tick")),
                      session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats")),

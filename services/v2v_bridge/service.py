@@ -49,9 +49,9 @@ from cpod_common.runner.run_manifest import agree_with_world, manifest_of
 from cpod_common.runner.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
 from cpod_common.wire.transport import (BRIDGE_ID, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup,
-                                   add_after_world_arg, add_clock_args, add_transport_args, close_session,
-                                   install_stop_signals, is_put, log, missing_text, monotonic, open_session,
-                                   parse_or_exit, payload, stay_while, writable_out_dir)
+                                        add_after_world_arg, add_clock_args, add_transport_args, close_session,
+                                        declare_publisher, install_stop_signals, is_put, log, missing_text, monotonic,
+                                        open_session, parse_or_exit, payload, stay_while, writable_out_dir)
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
@@ -141,9 +141,9 @@ class Bridge:
         self.roster = roster_of(keys, scenario, keyring)
         self.unrequested: set[tuple[str, str]] = set()  # links matched at the last settle that nobody asked for
         # wiring
-        self.stats_pub = session.declare_publisher(keys.v2v_stats())
-        self.uplink_pub = session.declare_publisher(keys.v2v_uplink())
-        self.rx_pubs = {(s, d): session.declare_publisher(keys.v2v_rx(d, s)) for (s, d) in self.links}
+        self.stats_pub = declare_publisher(session, keys.v2v_stats())
+        self.uplink_pub = declare_publisher(session, keys.v2v_uplink())
+        self.rx_pubs = {(s, d): declare_publisher(session, keys.v2v_rx(d, s)) for (s, d) in self.links}
         self.tx_subs: dict[str, object] = {}
         self.subs = [session.declare_subscriber(keys.v2v_request_all(), self.inbox.handler("request")),
                      session.declare_subscriber(keys.truth(), self.inbox.handler("truth")),

@@ -50,10 +50,10 @@ from cpod_common.runner.recording import (WorldRecording, add_recording_args, bl
                                    open_recording, recording_options, set_time)
 from cpod_common.world.sensing import visibility
 from cpod_common.runner.simulation import iov_of
-from cpod_common.wire.transport import (BRIDGE_ID, DEFAULT_ROUTER, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser, Startup, UsageError,
-                                   add_clock_args, add_transport_args, close_session, declare_answer,
-                                   install_stop_signals, is_put, log, monotonic, open_session, writable_out_dir,
-                                   parse_or_exit, payload, seconds_arg)
+from cpod_common.wire.transport import (BRIDGE_ID, DEFAULT_ROUTER, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser,
+                                        Startup, UsageError, add_clock_args, add_transport_args, close_session,
+                                        declare_answer, declare_publisher, install_stop_signals, is_put, log, monotonic,
+                                        open_session, parse_or_exit, payload, seconds_arg, writable_out_dir)
 from cpod_common.world.truth import World
 
 SERVICE = "world"
@@ -106,9 +106,9 @@ class WorldNode:
             for name in [BRIDGE_REPORT] + [f"iov-{v}.json" for v in self.world.ids if v != self.ego]:
                 (out / name).unlink(missing_ok=True)
         # wiring
-        self.tick_pub = session.declare_publisher(keys.tick())
-        self.truth_pub = session.declare_publisher(keys.truth())
-        self.sensor_pubs = {vid: session.declare_publisher(keys.sensors(vid)) for vid in self.world.ids}
+        self.tick_pub = declare_publisher(session, keys.tick())
+        self.truth_pub = declare_publisher(session, keys.truth())
+        self.sensor_pubs = {vid: declare_publisher(session, keys.sensors(vid)) for vid in self.world.ids}
         self.subs = [session.declare_subscriber(keys.control_all(), self.inbox.handler("control")),
                      session.declare_subscriber(keys.decision(self.ego), self.inbox.handler("decision")),
                      session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats")),
