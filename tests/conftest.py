@@ -23,7 +23,7 @@ def single_lane():
     return scenarios.load("single_lane")
 
 
-# A tiny sweep of the small-budget T-junction (tests/test_evaluation.py's small_scenario): a 2 × 2 grid, 2 trials,
+# A tiny sweep of the small-budget T-junction (tests/runner/test_evaluation.py's small_scenario): a 2 × 2 grid, 2 trials,
 # the three modes the heat maps compare. test_sweep.py runs it on the local pool; test_dask_trials.py on Dask.
 TINY_VARIES = ("vehicles.hidden.speed_mps=9:10:2", "buildings.corner_sw.setback_m=0:2:2")
 TINY_TRIALS = 2

@@ -156,7 +156,7 @@ def password_file(folder: Path, user: str) -> Path:
 DEPLOYMENT_HEADER = """\
 // The Zenoh router of the compose deployment (eclipse/zenoh 1.10.2, or `python -m cpod_common.wire.router`).
 // Written by `python -m cpod_common.runner.access_control` (cpod_common/runner/access_control.py): edit that and run it
-// again, not this file (tests/test_access_control.py checks that the two agree).
+// again, not this file (tests/runner/test_access_control.py checks that the two agree).
 //
 // Every service and vehicle is a client of this router and logs in with its own user name and password
 // (transport/auth/usrpwd; the dictionary is credentials.txt, one `user:password` line each). Access control

@@ -11,7 +11,7 @@ import pytest
 
 from cpod_common.wire.transport import ServiceParser, UsageError, add_transport_args, resolve, zenoh_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(autouse=True)

@@ -19,7 +19,7 @@ from cpod_common.runner.evaluation import (CSV_COLUMNS, EvalConfig, EvalError, b
                                      mean_ci, read_csv, summarize, wilson)
 from cpod_common.runner.service_agents import ego_agent_import_error
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODES = ("cpod", "cpwo", "cpw", "rule")
 pytestmark = pytest.mark.skipif(ego_agent_import_error() is not None, reason="the ego's planner does not import")
 

@@ -18,7 +18,7 @@ from cpod_common.planning.road_context import RoadContext
 from cpod_common.world.route_visibility import RouteVisibility
 from cpod_common.runner.simulation import Simulation, default_agents
 
-CROSSING = Path(__file__).parent / "data" / "blind_crossing.toml"
+CROSSING = Path(__file__).parents[1] / "data" / "blind_crossing.toml"
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from pathlib import Path
 from cpod_common.world import scenarios
 from cpod_common.planning.road_context import RoadContext, RoadContextConfig, _cache_key, _demonstrations, demonstrate, fit_gp
 
-JUNCTION = Path(__file__).parent / "data" / "junction_with_limits.toml"
+JUNCTION = Path(__file__).parents[1] / "data" / "junction_with_limits.toml"
 
 
 @pytest.fixture(scope="session")

@@ -13,7 +13,7 @@ from cpod_common.wire import roster, signing
 from cpod_common.world import scenarios
 from cpod_common.wire.messages import LinkRequest, SensingMap, SensorSpec, encode
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def smap(sender="iov", seq=3, t=0.3, x=1.0) -> SensingMap:

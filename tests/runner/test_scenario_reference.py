@@ -10,7 +10,7 @@ from cpod_common.runner import scenario_reference
 from cpod_common.world import scenarios
 from cpod_common.world.scenarios import SCHEMA, Field, ScenarioError, SchemaError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 GOOD = scenarios.resolve("t_junction").read_text()
 
 
