@@ -49,7 +49,8 @@ def rule_groups(scenario, ns: str = DEPLOYMENT_NS, latency_probe: bool = False) 
             _rule("manifest: answered", "egress", ["reply", "declare_queryable"], [f"{ns}/world/manifest"])]),
     ]
     world_out = [f"{ns}/world/tick", f"{ns}/world/truth", f"{ns}/vehicle/*/sensors"]
-    world_in = [f"{ns}/vehicle/*/control", f"{ns}/vehicle/*/decision", f"{ns}/v2v/stats", f"{ns}/v2v/uplink"]
+    world_in = [f"{ns}/vehicle/*/control", f"{ns}/vehicle/*/decision", f"{ns}/vehicle/*/received", f"{ns}/v2v/stats",
+                f"{ns}/v2v/uplink"]
     groups.append(("world", [
         _rule("world: put", "ingress", ["put"], world_out),
         _rule("world: matched", "egress", ["declare_subscriber"], world_out),
@@ -79,8 +80,8 @@ def rule_groups(scenario, ns: str = DEPLOYMENT_NS, latency_probe: bool = False) 
         _rule("every vehicle: matched", "egress", ["declare_subscriber"], matched)]))
     for m in roster.members(scenario)[2:]:
         v = m.id
-        own = [f"{ns}/vehicle/{v}/control", f"{ns}/vehicle/{v}/decision", f"{ns}/v2v/tx/{v}",
-               f"{ns}/v2v/request/{v}"] + ([f"{ns}/bench/raw/{v}"] if latency_probe else [])
+        own = [f"{ns}/vehicle/{v}/control", f"{ns}/vehicle/{v}/decision", f"{ns}/vehicle/{v}/received",
+               f"{ns}/v2v/tx/{v}", f"{ns}/v2v/request/{v}"] + ([f"{ns}/bench/raw/{v}"] if latency_probe else [])
         mine = [f"{ns}/vehicle/{v}/sensors", f"{ns}/v2v/rx/{v}/*"]
         groups.append((f"vehicle {v} (service {m.service})", [
             _rule(f"vehicle {v}: put", "ingress", ["put"], own),

@@ -21,7 +21,7 @@ signed map of then, replayed); on map keys also ``forged`` (a fresh map signed b
 and once every 25 ticks one ``too_large`` payload (over 1 MiB) on one key in turn.
 
 Target keys: every vehicle's sensors and control (and, on one session, the control key of a vehicle that does
-not exist: no user of a closed run may put there), the ego's decision, the tx key of every connected vehicle,
+not exist: no user of a closed run may put there), the ego's decision and received count, the tx key of every connected vehicle,
 the rx key of every link, every vehicle's link request key (a request signed by an impostor, or a genuine one
 replayed), stats, uplink, tick and truth.
 
@@ -64,7 +64,7 @@ from ..wire.keys import Keys
 from ..wire.liveliness import token_key
 from ..wire.messages import (MAX_PAYLOAD, SCHEMA_VERSION, Control, Decision, GroundTruth, LinkRequest, LinkStats,
                              MessageError, ObjectState, OwnState, PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick,
-                             UplinkStats, VehicleTruth, decode_as, encode)
+                             RxStats, UplinkStats, VehicleTruth, decode_as, encode)
 from ..wire.transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
                         is_put, log, open_session, payload, resolve)
 
@@ -100,7 +100,8 @@ class Corpus:
         # target keys: (key expression, key kind, message type, the vehicle of the key or None)
         t = [(self.keys.sensors(v), "sensors", SensorFrame, v) for v in self.ids]
         t += [(self.keys.control(v), "control", Control, v) for v in self.ids + (["mallory"] if nobody else [])]
-        t += [(self.keys.decision(self.ego), "decision", Decision, self.ego)]
+        t += [(self.keys.decision(self.ego), "decision", Decision, self.ego),
+              (self.keys.received(self.ego), "received", RxStats, self.ego)]
         t += [(self.keys.v2v_tx(s), "tx", SignedMapT, s) for s in self.connected]
         t += [(self.keys.v2v_rx(d, s), "rx", SignedMapT, s) for s in self.connected for d in self.ids if d != s]
         t += [(self.keys.v2v_request(v), "request", SignedRequestT, v) for v in self.ids]
@@ -132,6 +133,8 @@ class Corpus:
             return Decision(who, tick, t, "ACCELERATE", "ACTIVE", None, {}, PlannerStats(1, 0.0, 0.0, 0.0, 0.0))
         if typ in REPORTS:
             return self.report(typ, sender or str(rng.choice(self.connected)), tick, rng)
+        if typ is RxStats:
+            return RxStats(who, tick, 10**9, 10**5)
         if typ is Tick:
             return Tick(tick, t, self.dt, True)
         if typ is GroundTruth:

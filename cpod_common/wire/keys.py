@@ -6,6 +6,7 @@ runs can share one Zenoh network::
     {ns}/vehicle/{vid}/sensors      world -> vehicle   SensorFrame
     {ns}/vehicle/{vid}/control      vehicle -> world   Control
     {ns}/vehicle/{vid}/decision     ego -> recorders   Decision
+    {ns}/vehicle/{vid}/received     vehicle -> world   RxStats: what it has accepted over V2V, before each Control
     {ns}/v2v/tx/{src}               vehicle -> bridge  SensingMap (sent)
     {ns}/v2v/rx/{dst}/{src}         bridge -> vehicle  SensingMap (delivered)
     {ns}/v2v/request/{dst}          vehicle -> bridge  LinkRequest (signed): the maps it wants
@@ -79,6 +80,9 @@ class Keys:
 
     def decision(self, vid: str = "ego") -> str:
         return f"{self.ns}/vehicle/{validate_id(vid, 'vid')}/decision"
+
+    def received(self, vid: str) -> str:
+        return f"{self.ns}/vehicle/{validate_id(vid, 'vid')}/received"
 
     # --- V2V ------------------------------------------------------------
     def v2v_tx(self, src: str) -> str:

@@ -4,7 +4,7 @@ Wire format
 -----------
 Every message is one msgpack map.  Two reserved keys come first::
 
-    {"v": 1, "kind": "SensingMap", <one key per dataclass field>...}
+    {"v": 2, "kind": "SensingMap", <one key per dataclass field>...}
 
 ``v`` is the schema version (an int, :data:`SCHEMA_VERSION`) and ``kind`` the
 dataclass name.  Nested dataclasses are nested maps keyed by field name (never
@@ -68,12 +68,12 @@ __all__ = [
     "ID_PATTERN", "ACC_ACTIONS", "CPOD_ACTIONS", "INTENTIONS", "TRUTH_INTENTIONS",
     "MessageError", "is_valid_id",
     "ObjectState", "SensorSpec", "SensingMap", "OwnState", "SensorFrame",
-    "Control", "Tick", "PlannerStats", "Decision", "LinkStats", "UplinkStats", "LinkRequest",
+    "Control", "Tick", "PlannerStats", "Decision", "LinkStats", "UplinkStats", "RxStats", "LinkRequest",
     "VehicleTruth", "GroundTruth", "RunManifest", "Message", "MESSAGE_TYPES",
     "encode", "decode", "decode_as", "validate",
 ]
 
-SCHEMA_VERSION = 2  # 2: the bridge's uplink report is UplinkStats, no longer a LinkStats to "v2v_bridge"
+SCHEMA_VERSION = 2  # 2: the bridge's uplink report is UplinkStats (no longer a LinkStats to "v2v_bridge"); RxStats
 MAX_PAYLOAD = 1 << 20          # bytes per encoded message
 MAX_ITEMS = 512                # entries per list / map field
 MAX_ID_LEN = 64
@@ -667,6 +667,18 @@ class UplinkStats:
     messages: Count
 
 
+@_message()
+@dataclass(frozen=True, slots=True)
+class RxStats:
+    """What ``vehicle`` has accepted over V2V by the time it acts on tick ``tick``: the payload bytes and the
+    number of the maps it took (signed by their source, fresh), counted as the bridge meters them. A vehicle
+    puts it just before its Control ``tick``, on the same session, so it arrives first."""
+    vehicle: Id
+    tick: TickNo
+    bytes_total: Count
+    messages: Count
+
+
 def _check_request(r: "LinkRequest") -> None:
     if r.sender in r.sources:
         raise _Bad(f"{r.sender!r} asks for its own map", ".sources")
@@ -728,7 +740,7 @@ class RunManifest:
 
 
 Message = Union[ObjectState, SensorSpec, SensingMap, OwnState, SensorFrame, Control, Tick,
-                PlannerStats, Decision, LinkStats, UplinkStats, LinkRequest, VehicleTruth, GroundTruth, RunManifest]
+                PlannerStats, Decision, LinkStats, UplinkStats, RxStats, LinkRequest, VehicleTruth, GroundTruth, RunManifest]
 MESSAGE_TYPES: tuple[type, ...] = tuple(_STRUCTS)
 
 M = TypeVar("M")

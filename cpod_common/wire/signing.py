@@ -5,7 +5,7 @@ Envelope
 A connected vehicle puts on ``v2v/tx/<id>`` not its encoded :class:`~cpod_common.wire.messages.SensingMap` but a
 msgpack map::
 
-    {"v": 1, "kind": "SignedMap", "sender": <id>, "seq": <int>, "t": <float s>, "body": <bin: the encoded
+    {"v": <SCHEMA_VERSION>, "kind": "SignedMap", "sender": <id>, "seq": <int>, "t": <float s>, "body": <bin: the encoded
      SensingMap>, "sig": <bin: 64 bytes>}
 
 ``sig`` is the Ed25519 signature of ``DOMAIN + msgpack([run_id, sender, seq, t, body])``: the run id binds a
@@ -42,10 +42,10 @@ from pathlib import Path
 
 import msgpack
 
-from .messages import MAX_PAYLOAD, LinkRequest, MessageError, SensingMap, decode_as, encode, is_valid_id
+from .messages import MAX_PAYLOAD, SCHEMA_VERSION, LinkRequest, MessageError, SensingMap, decode_as, encode, is_valid_id
 from . import roster
 
-ENVELOPE_VERSION = 1
+ENVELOPE_VERSION = SCHEMA_VERSION  # the envelope is part of the same wire schema
 KIND = "SignedMap"
 REQUEST_KIND = "SignedLinkRequest"
 DOMAIN = b"cpod/SignedMap/v1\x00"

@@ -2,7 +2,8 @@
 
 It differs from an obstacle vehicle in its agent (through ``make_agent``, by ``--ego-mode``), in its
 Decision messages, and in counting the V2V bytes it receives: at the end of the run it writes
-``<out>/ego.json`` (``v2v_bytes`` and the maps received), which the world folds into ``results.json``.
+``<out>/ego.json`` (``v2v_bytes`` and the maps received); the world takes its mode and rejections from it, and
+``v2v_bytes_ego`` from the ego's RxStats (``vehicle/ego/received``).
 """
 
 from __future__ import annotations

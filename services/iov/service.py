@@ -40,8 +40,8 @@ from cpod_common.wire import signing
 from cpod_common.wire.keys import Keys
 from cpod_common.wire.liveliness import roster_of, token_key
 from cpod_common.runner.run_manifest import agree_with_world, manifest_of
-from cpod_common.wire.messages import (LinkRequest, LinkStats, MessageError, SensingMap, SensorFrame, Tick, UplinkStats,
-                                       decode_as, encode, tick_out_of_order)
+from cpod_common.wire.messages import (LinkRequest, LinkStats, MessageError, RxStats, SensingMap, SensorFrame, Tick,
+                                       UplinkStats, decode_as, encode, tick_out_of_order)
 from cpod_common.wire.rejections import Rejections
 from cpod_common.wire.roster import Member
 from cpod_common.runner.service_agents import AgentUnavailable, make_agent
@@ -107,6 +107,7 @@ class VehicleNode:
         # wiring: publishers and subscribers first, the liveliness token last (peers see it after them)
         self.control_pub = declare_publisher(session, keys.control(vid))
         self.decision_pub = declare_publisher(session, keys.decision(vid)) if hasattr(agent, "last_decision") else None
+        self.received_pub = declare_publisher(session, keys.received(vid))
         self.tx_pub = declare_publisher(session, keys.v2v_tx(vid)) if self.connected else None
         self.request_pub = declare_publisher(session, keys.v2v_request(vid))
         self.raw_pub = declare_publisher(session, bench_raw_key(keys, vid)) if self.connected and latency_probe else None
@@ -319,6 +320,7 @@ class VehicleNode:
         if self.decision_pub is not None and decision is not None and decision.tick == k:
             self.decision_pub.put(encode(decision))
         self.follow_sources(self.agent.v2v_sources(), k + 1)  # before the Control: the bridge sees it in that order
+        self.received_pub.put(encode(RxStats(self.vid, k, self.v2v_bytes, self.v2v_messages)))  # the world: before it
         self.control_pub.put(encode(control))
 
     def run(self) -> int:

@@ -40,8 +40,8 @@ from cpod_common.wire import signing
 from cpod_common.wire.keys import Keys
 from cpod_common.runner.launcher import WORLD_UP, RunLog, finite_or_null
 from cpod_common.wire.liveliness import roster_of, token_key
-from cpod_common.wire.messages import (Control, Decision, LinkStats, MessageError, RunManifest, Tick, UplinkStats,
-                                       decode_as, encode)
+from cpod_common.wire.messages import (Control, Decision, LinkStats, MessageError, RunManifest, RxStats, Tick,
+                                       UplinkStats, decode_as, encode)
 from cpod_common.runner.metrics import RunRecorder
 from cpod_common.wire.rejections import Rejections, attacks_seen, summary as rejected_summary
 from cpod_common.wire.roster import WORLD, members
@@ -87,6 +87,7 @@ class WorldNode:
         self.need = {(m.service, m.id) for m in members(scenario) if m.id != WORLD}
         self.controls: dict[int, dict[str, Control]] = {}
         self.decisions: dict[int, Decision] = {}
+        self.ego_rx: RxStats | None = None  # the ego's newest count of what it accepted over V2V
         self.in_force: Decision | None = None  # the ego's latest decision, as the recorder wants it
         self.link_totals: dict[tuple[str, str], int] = {}  # delivered bytes per (src, dst), from the bridge
         self.final_reports: set[str] = set()
@@ -111,6 +112,7 @@ class WorldNode:
         self.sensor_pubs = {vid: declare_publisher(session, keys.sensors(vid)) for vid in self.world.ids}
         self.subs = [session.declare_subscriber(keys.control_all(), self.inbox.handler("control")),
                      session.declare_subscriber(keys.decision(self.ego), self.inbox.handler("decision")),
+                     session.declare_subscriber(keys.received(self.ego), self.inbox.handler("received")),
                      session.declare_subscriber(keys.v2v_stats(), self.inbox.handler("stats")),
                      session.declare_subscriber(keys.v2v_uplink(), self.inbox.handler("uplink")),
                      session.liveliness().declare_subscriber(keys.alive_all(), self.inbox.handler("alive"),
@@ -162,6 +164,8 @@ class WorldNode:
                 self.on_control(self.keys.parse_control(value.key_expr), decode_as(payload(value), Control))
             elif kind == "decision":
                 self.on_decision(decode_as(payload(value), Decision))
+            elif kind == "received":
+                self.on_received(decode_as(payload(value), RxStats))
             elif kind == "stats":
                 self.on_stats(decode_as(payload(value), LinkStats))
             elif kind == "uplink":
@@ -214,6 +218,18 @@ class WorldNode:
             self.rejected.add("control", "replay", f"a second Control {k} of {vid}")
         else:
             self.controls.setdefault(k, {})[vid] = c
+
+    def on_received(self, r: RxStats) -> None:
+        """The ego's count of what it accepted over V2V, put before its Control ``r.tick``: the newest one stands."""
+        k = self.world.tick
+        if r.vehicle != self.ego:
+            self.rejected.add("received", "wrong_sender", f"an RxStats of {r.vehicle!r}")
+        elif r.tick != k:
+            self.rejected.add("received", "late" if r.tick < k else "wrong_tick", f"RxStats {r.tick} at tick {k}")
+        elif self.ego_rx is not None and r.tick <= self.ego_rx.tick:
+            self.rejected.add("received", "replay", f"a second RxStats {k}")
+        else:
+            self.ego_rx = r
 
     def on_decision(self, d: Decision) -> None:
         k = self.world.tick
@@ -467,7 +483,7 @@ class WorldNode:
             scenario=sc.name, mode=(ego or {}).get("mode", os.environ.get("CPOD_EGO_MODE")), seed=self.args.seed,
             ticks=w.tick, collisions=list(w.collisions), metrics=self.recorder.summary(len(w.collisions)),
             late=list(w.late), v2v_bytes_bridge=bridge_bytes,
-            v2v_bytes_ego=(ego or {}).get("v2v_bytes"), end_reason=self.end_reason(interrupted), partial=partial,
+            v2v_bytes_ego=None if self.ego_rx is None else self.ego_rx.bytes_total, end_reason=self.end_reason(interrupted), partial=partial,
             events=self.events, lost=self.lost, error=self.error,
             extra={"engine": "distributed", "clock": self.args.clock, "run_id": self.args.run_id,
                    "manifest": as_dict(self.manifest),

@@ -20,7 +20,7 @@ PROOF = "A" * 86  # the base64url of a 64-byte signature
 
 def all_keys(k: Keys, a: str = "veh1", b: str = "ego") -> list[str]:
     return [k.sensors(a), k.control(a), k.control_all(), k.decision(), k.decision(a),
-            k.v2v_tx(a), k.v2v_tx_all(), k.v2v_rx(b, a), k.v2v_stats(), k.v2v_uplink(), k.tick(), k.truth(),
+            k.received(a), k.v2v_tx(a), k.v2v_tx_all(), k.v2v_rx(b, a), k.v2v_stats(), k.v2v_uplink(), k.tick(), k.truth(),
             k.v2v_request(a), k.v2v_request_all(), k.alive("world", a, PROOF), k.alive_of("world", a),
             k.alive_all(), k.all()]
 
@@ -37,6 +37,7 @@ def test_formats():
     assert K.v2v_rx("ego", "veh1") == "cpod/run42/v2v/rx/ego/veh1"
     assert K.v2v_stats() == "cpod/run42/v2v/stats"
     assert K.v2v_uplink() == "cpod/run42/v2v/uplink"
+    assert K.received("ego") == "cpod/run42/vehicle/ego/received"
     assert K.tick() == "cpod/run42/world/tick"
     assert K.truth() == "cpod/run42/world/truth"
     assert K.v2v_request("ego") == "cpod/run42/v2v/request/ego"

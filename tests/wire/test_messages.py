@@ -17,7 +17,7 @@ from cpod_common.wire import messages as m
 from cpod_common.wire.messages import (
     ACC_ACTIONS, CPOD_ACTIONS, INTENTIONS, MAX_ITEMS, MAX_PAYLOAD, SCHEMA_VERSION,
     Control, Decision, GroundTruth, LinkRequest, LinkStats, MessageError, ObjectState, OwnState,
-    PlannerStats, RunManifest, SensingMap, SensorFrame, SensorSpec, Tick, UplinkStats, VehicleTruth,
+    PlannerStats, RunManifest, SensingMap, SensorFrame, SensorSpec, Tick, UplinkStats, RxStats, VehicleTruth,
     decode, decode_as, encode, tick_out_of_order, validate,
 )
 
@@ -80,6 +80,7 @@ SAMPLES = [
     LinkStats(src="veh1", dst="ego", tick=4, bytes_total=1000, bytes_tick=200, messages=5,
               dropped=1),
     UplinkStats(src="iov", tick=5, bytes_total=3000, bytes_tick=600, messages=5),
+    RxStats(vehicle="ego", tick=5, bytes_total=3000, messages=5),
     LinkRequest(sender="ego", seq=2, t=0.5, tick=6, sources=("iov",)),
     LinkRequest(sender="ego", seq=3, t=1.0, tick=11, sources=()),
     vtruth(),
@@ -183,6 +184,7 @@ decisions = st.builds(
 link_stats = st.builds(LinkStats, src=ids, dst=ids, tick=u63, bytes_total=u63,
                        bytes_tick=u63, messages=u63, dropped=u63)
 uplink_stats = st.builds(UplinkStats, src=ids, tick=u63, bytes_total=u63, bytes_tick=u63, messages=u63)
+rx_stats = st.builds(RxStats, vehicle=ids, tick=u63, bytes_total=u63, messages=u63)
 vehicle_truths = st.builds(
     VehicleTruth, id=ids, role=roles, x=wxy, y=wxy, heading=heading, speed=speed,
     length=fl(0, 30, exclude_min=True), width=fl(0, 10, exclude_min=True),
@@ -193,7 +195,7 @@ ground_truths = st.builds(
     collisions=st.lists(st.tuples(ids, ids), max_size=4).map(tuple))
 
 any_message = st.one_of(object_states, sensor_specs, sensing_maps, own_states, sensor_frames,
-                        controls, ticks, planner_stats, decisions, link_stats, uplink_stats, vehicle_truths,
+                        controls, ticks, planner_stats, decisions, link_stats, uplink_stats, rx_stats, vehicle_truths,
                         ground_truths)
 
 
@@ -282,6 +284,7 @@ def rejects(msg, *fragments):
     (LinkStats("a", "b", 0, 0, 0, 0, 2**64), "LinkStats.dropped"),
     (UplinkStats("a/b", 0, 0, 0, 0), "UplinkStats.src"),
     (UplinkStats("a", -1, 0, 0, 0), "UplinkStats.tick"),
+    (RxStats("ego", 0, -1, 0), "RxStats.bytes_total"),
     (vtruth(role="r" * 33), "VehicleTruth.role"),
     (vtruth(intention="EVIL"), "VehicleTruth.intention"),
     (vtruth(route="north/south"), "VehicleTruth.route"),

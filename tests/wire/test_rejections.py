@@ -5,7 +5,7 @@ import math
 import msgpack
 import pytest
 
-from cpod_common.wire.messages import MAX_PAYLOAD, Control, MessageError, Tick, decode_as, encode
+from cpod_common.wire.messages import MAX_PAYLOAD, SCHEMA_VERSION, Control, MessageError, Tick, decode_as, encode
 from cpod_common.wire.rejections import ATTACKS, Rejections, attacks_seen, reason_of, summary
 
 
@@ -50,7 +50,7 @@ def test_decoding_errors_have_their_reason_kinds():
     assert _reason(b"\xc1\xc1") == "malformed"
     assert _reason(msgpack.packb([1, 2])) == "malformed"
     assert _reason(msgpack.packb(bytes(MAX_PAYLOAD + 1))) == "too_large"
-    assert _reason(msgpack.packb({**wire, "v": 2})) == "schema"
+    assert _reason(msgpack.packb({**wire, "v": SCHEMA_VERSION + 1})) == "schema"
     assert _reason(encode(Tick(1, 0.1, 0.1, False))) == "wrong_kind"
     assert _reason(msgpack.packb({**wire, "acc": math.nan})) == "invalid"
     assert _reason(msgpack.packb({**wire, "acc": "fast"})) == "invalid"

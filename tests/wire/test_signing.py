@@ -78,7 +78,7 @@ def test_a_bad_envelope_is_rejected_with_its_reason(keys, case, reason):
     else:
         w = msgpack.unpackb(good, raw=False)
         if case == "schema":
-            w["v"] = 2
+            w["v"] = signing.ENVELOPE_VERSION + 1
         elif case == "nan_t":
             w["t"] = math.nan
         else:
