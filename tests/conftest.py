@@ -55,7 +55,7 @@ def sweep_cli(*args, timeout=300, popen=False):
 
 @pytest.fixture(scope="session")
 def small_sweep_scenario(tmp_path_factory):
-    from tests.test_evaluation import small_scenario
+    from tests.runner.test_evaluation import small_scenario
 
     return small_scenario(tmp_path_factory.mktemp("sweep-scenario"))
 
