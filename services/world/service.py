@@ -220,14 +220,15 @@ class WorldNode:
             self.controls.setdefault(k, {})[vid] = c
 
     def on_received(self, r: RxStats) -> None:
-        """The ego's count of what it accepted over V2V, put before its Control ``r.tick``: the newest one stands."""
+        """The ego's count of what it accepted over V2V, put before its Control ``r.tick``: the newest one stands
+        (a count, so one that comes after the world has gone on, with a late Control, is still the newest)."""
         k = self.world.tick
         if r.vehicle != self.ego:
             self.rejected.add("received", "wrong_sender", f"an RxStats of {r.vehicle!r}")
-        elif r.tick != k:
-            self.rejected.add("received", "late" if r.tick < k else "wrong_tick", f"RxStats {r.tick} at tick {k}")
+        elif r.tick > k:
+            self.rejected.add("received", "wrong_tick", f"RxStats {r.tick} at tick {k}")
         elif self.ego_rx is not None and r.tick <= self.ego_rx.tick:
-            self.rejected.add("received", "replay", f"a second RxStats {k}")
+            self.rejected.add("received", "replay", f"RxStats {r.tick} after {self.ego_rx.tick}")
         else:
             self.ego_rx = r
 
