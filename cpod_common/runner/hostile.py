@@ -73,7 +73,7 @@ SERVICE = "hostile"
 MAX_BACKLOG = 4  # with more events than this queued, the tick in hand is skipped: the attack keeps up with the run
 GENERIC = ("truncated", "random_bytes", "wrong_type", "nan_inf", "huge_array", "unknown_schema", "wrong_kind")
 SEMANTIC = ("wrong_sender", "wrong_tick", "old_tick")
-REPORTS = (LinkStats, UplinkStats)  # the bridge's reports: valid ones are made by Hostile.report
+REPORTS = (LinkStats, UplinkStats)  # the bridge's reports: Corpus.report makes them
 MAP_ONLY = ("forged",)
 AHEAD = 1000  # wrong_tick: this many ticks ahead (never a tick any service waits for)
 BACK = 20  # old_tick: this many ticks back
@@ -186,10 +186,8 @@ class Corpus:
                 self.corrupt(wire, rng, nan=kind == "nan_inf")
             return msgpack.packb(wire, use_bin_type=True)
         if kind == "wrong_sender":
-            if typ is LinkStats:
-                return encode(LinkStats("mallory", str(rng.choice(self.ids)), cur, 10**9, 10**6, 10**5, 0))
-            if typ is UplinkStats:
-                return encode(UplinkStats("mallory", cur, 10**9, 10**6, 10**5))
+            if typ in REPORTS:
+                return encode(self.report(typ, "mallory", cur, rng))
             return self.encoded(typ, vid, cur + 1, rng, sender=self.other(vid, rng))
         if kind == "wrong_tick":
             tick = cur + AHEAD + int(rng.integers(100))
