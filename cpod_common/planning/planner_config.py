@@ -66,7 +66,8 @@ class PlannerConfig:
                 raise ValueError(f"planner.{k}: expected a number, got {v!r}")
             kw[k] = int(v) if isinstance(default, int) or k == "max_trials" else float(v)
         if kw.get("candidates_per_scenario", 1) < 1:
-            raise ValueError(f"planner.candidates_per_scenario: expected at least 1, got {kw['candidates_per_scenario']}")
+            got = kw["candidates_per_scenario"]
+            raise ValueError(f"planner.candidates_per_scenario: expected at least 1, got {got}")
         if kw.get("max_trials", 1) is not None and kw.get("max_trials", 1) <= 0:
             kw["max_trials"] = None  # 0 in a file means: use the wall-time budget
         return cls(model=model, belief=belief, **kw)

@@ -69,7 +69,8 @@ def rule_groups(scenario, ns: str = DEPLOYMENT_NS, latency_probe: bool = False) 
         _rule("bridge: subscribe", "ingress", ["declare_subscriber"], bridge_in),
         _rule("bridge: receive", "egress", ["put"], bridge_in),
         _rule("bridge: token", "ingress", ["liveliness_token"], [f"{alive}/v2v_bridge/v2v_bridge/*"])]))
-    every_in = [f"{ns}/world/tick", f"{ns}/v2v/stats", f"{ns}/v2v/uplink"] + ([f"{ns}/bench/raw/*"] if latency_probe else [])
+    every_in = ([f"{ns}/world/tick", f"{ns}/v2v/stats", f"{ns}/v2v/uplink"]
+                + ([f"{ns}/bench/raw/*"] if latency_probe else []))
     # the world and the bridge subscribe to vehicle/*/control, the bridge to v2v/request/*: a vehicle's
     # publishers on those keys are matched only once that declaration reaches it (it learns that someone
     # listens, nothing more)

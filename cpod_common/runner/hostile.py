@@ -14,16 +14,16 @@ From world tick ``--start-tick`` on, for every tick it puts one message on each 
 in turn from the corpus:
 
 ``truncated`` (a valid message cut short), ``random_bytes``, ``wrong_type`` (a field of the wrong type),
-``nan_inf``, ``huge_array`` (600 entries, over the 512 allowed), ``unknown_schema`` (``v`` not the schema's), ``wrong_kind``
-(a valid message of another kind; on map keys an unsigned SensingMap), and valid messages with a
+``nan_inf``, ``huge_array`` (600 entries, over the 512 allowed), ``unknown_schema`` (``v`` not the schema's),
+``wrong_kind`` (a valid message of another kind; on map keys an unsigned SensingMap), and valid messages with a
 ``wrong_sender``, a ``wrong_tick`` (1000 ticks ahead) or an ``old_tick`` (20 ticks back; on map keys a genuine
 signed map of then, replayed); on map keys also ``forged`` (a fresh map signed by the publisher's own key);
 and once every 25 ticks one ``too_large`` payload (over 1 MiB) on one key in turn.
 
 Target keys: every vehicle's sensors and control (and, on one session, the control key of a vehicle that does
-not exist: no user of a closed run may put there), the ego's decision and received count, the tx key of every connected vehicle,
-the rx key of every link, every vehicle's link request key (a request signed by an impostor, or a genuine one
-replayed), stats, uplink, tick and truth.
+not exist: no user of a closed run may put there), the ego's decision and received count, the tx key of every
+connected vehicle, the rx key of every link, every vehicle's link request key (a request signed by an impostor,
+or a genuine one replayed), stats, uplink, tick and truth.
 
 ``--impostor``: only ``forged`` maps, on ``v2v/rx/<ego>/<src>`` and ``v2v/tx/<src>`` of every connected
 ``src``: the newest genuine map of the source with its positions moved 5 m, the next seq and time, signed by
@@ -63,8 +63,8 @@ from ..world import scenarios
 from ..wire.keys import Keys
 from ..wire.liveliness import token_key
 from ..wire.messages import (MAX_PAYLOAD, SCHEMA_VERSION, Control, Decision, GroundTruth, LinkRequest, LinkStats,
-                             MessageError, ObjectState, OwnState, PlannerStats, SensingMap, SensorFrame, SensorSpec, Tick,
-                             RxStats, UplinkStats, VehicleTruth, decode_as, encode)
+                             MessageError, ObjectState, OwnState, PlannerStats, RxStats, SensingMap, SensorFrame,
+                             SensorSpec, Tick, UplinkStats, VehicleTruth, decode_as, encode)
 from ..wire.transport import (Inbox, ServiceParser, UsageError, add_transport_args, close_session, install_stop_signals,
                         is_put, log, open_session, payload, resolve)
 
