@@ -6,7 +6,9 @@
 2. Its cost against the number of vehicle processes: 3, 6 and 12, from generated T-junctions with more
    obstacle vehicles on the main road.
 3. The latency a SensingMap takes through the bridge, against the same payload put straight from the IOV to
-   the ego on a raw Zenoh key, in the same run (one-way, CLOCK_MONOTONIC shared by the processes).
+   the ego on a raw Zenoh key, in the same run (one-way, CLOCK_MONOTONIC shared by the processes). Both are
+   timed at the ego once it has checked the map the same way (envelope, signature, body): the difference is
+   what the bridge adds.
 """
 
 from __future__ import annotations

@@ -306,7 +306,10 @@ class EnvelopeGate:
         self.senders = None if senders is None else frozenset(senders)
         self.what = "map" if kind == KIND else "link request"
 
-    def check(self, src: str, data):
+    def check_envelope(self, src: str, data):
+        """The envelope, sender, key and signature checks, without decoding the signed body:
+        ``(Envelope, None, "")`` or ``(None, reason, detail)``. For a relay (the bridge), which needs only the
+        signed sender and seq and forwards the envelope unchanged; the receiver runs :meth:`check`."""
         from .rejections import reason_of
 
         try:
@@ -322,6 +325,14 @@ class EnvelopeGate:
             pub.verify(env.sig, _signed_part(self.run_id, env.sender, env.seq, env.t, env.body, self.kind))
         except Exception:  # cryptography.exceptions.InvalidSignature
             return None, "bad_signature", f"the signature of {src!r}'s {self.what} seq {env.seq} does not verify"
+        return env, None, ""
+
+    def check(self, src: str, data):
+        from .rejections import reason_of
+
+        env, reason, detail = self.check_envelope(src, data)
+        if env is None:
+            return None, reason, detail
         try:
             msg = decode_as(env.body, self.body_type)
         except MessageError as e:

@@ -159,11 +159,13 @@ class VehicleNode:
                 self.on_map(*value)
             elif kind == "alive":
                 self.on_alive(value)
-            elif kind == "raw":
-                if is_put(value):
-                    smap = decode_as(signing.body_of(payload(value)), SensingMap)
-                    if smap.sender != self.vid:
-                        self.latency["raw"].append((smap.sender, smap.seq, monotonic()))
+            elif kind == "raw":  # the benchmark's direct path: the same checks as a map on rx, then timed
+                src = str(value.key_expr).rsplit("/", 1)[-1]
+                if is_put(value) and src != self.vid:
+                    smap, reason, detail = self.gate.check(src, payload(value))
+                    if smap is None:
+                        raise MessageError(f"raw map of {src!r}: {reason}: {detail}")
+                    self.latency["raw"].append((smap.sender, smap.seq, monotonic()))
         except MessageError as e:
             self.rejected.error(KEY_KINDS.get(kind, kind), e)
 

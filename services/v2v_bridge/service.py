@@ -183,12 +183,14 @@ class Bridge:
     # The semantic checks (docs/security.md): a valid message with a wrong sender, tick or seq is rejected and
     # counted, and changes nothing.
     def on_map(self, src: str, data: bytes) -> None:
-        """A map on ``v2v/tx/<src>``: signed by src, of the settled tick (or the next), not seen before."""
-        smap, reason, detail = self.gate.check(src, data)
-        if smap is None:
+        """A map on ``v2v/tx/<src>``: signed by src, of the settled tick (or the next), not seen before. The
+        signed body is not decoded here: the envelope's seq is signed, the envelope goes on unchanged and the
+        receiver checks the body (docs/security.md)."""
+        env, reason, detail = self.gate.check_envelope(src, data)
+        if env is None:
             self.rejected.add("tx", reason, detail)
             return
-        k = smap.seq
+        k = env.seq
         if k <= self.delivered:  # its tick is closed: an old replay, or a source past its timeout
             self.rejected.add("tx", "late", f"{src} map seq {k}, tick {self.delivered} already delivered")
         elif (src, k) in self.maps:

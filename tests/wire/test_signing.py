@@ -86,6 +86,20 @@ def test_a_bad_envelope_is_rejected_with_its_reason(keys, case, reason):
         data = msgpack.packb(w, use_bin_type=True)
     got, why, detail = gate.check(src, data)
     assert got is None and why == reason, detail
+    assert gate.check_envelope(src, data)[:2] == (None, reason)  # the relay's checks catch it too
+
+
+def test_the_relay_checks_the_signature_and_leaves_the_signed_body_to_the_receiver(keys):
+    key = ring(keys, "iov").private
+    body = encode(smap(seq=4))  # the body says seq 4, the signed envelope seq 3
+    sig = key.sign(signing._signed_part("run1", "iov", 3, 0.3, body))
+    data = signing._pack("iov", 3, 0.3, body, sig)
+    gate = signing.MapGate(ring(keys), "run1")
+    env, why, _ = gate.check_envelope("iov", data)
+    assert why is None and (env.sender, env.seq, env.body) == ("iov", 3, body)
+    assert gate.check("iov", data)[1] == "invalid"
+    good = signing.Signer(key, "run1", "iov").seal(smap())
+    assert gate.check_envelope("iov", good)[0].body == encode(smap())
 
 
 def test_the_receiver_rejects_a_replay_a_future_seq_and_a_stale_map(keys):
