@@ -22,7 +22,7 @@ def model():
 
 def state(model, robot_xy, opponent_xy, last=-1, clock=0):
     f = model.floor
-    return np.array([f.cell_at(*robot_xy), f.cell_at(*opponent_xy), last, clock], dtype=np.int64)
+    return np.array([f.cell_at(*robot_xy), f.cell_at(*opponent_xy), last, clock, 0], dtype=np.int64)
 
 
 def test_the_reference_map_and_its_readings(model):

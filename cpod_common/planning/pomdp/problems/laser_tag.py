@@ -15,17 +15,24 @@ prior :meth:`LaserTag.initial_belief`, over every pair) it must also find itself
 The reference draws the 8 obstacles at random from its root seed (``RandomMap(7, 11, 8)``); :data:`LASER_TAG_MAP`
 is the map it draws with seed 0 (``despot_laser_tag -r 0``), so that both can play the same games.
 
-State rows: ``(N, 4)`` int64 = (robot cell, opponent cell, last action or -1, steps since the start). The
-last two are the history the default policy reads (every particle of a belief holds the same); they do
-not change the dynamics.
+State rows: ``(N, 5)`` int64 = (robot cell, opponent cell, last action or -1, steps since the start, salt).
+The last action and the clock are the history the default policy reads (every particle of a belief holds
+the same); the salt is its source of randomness, per particle (0 at the start, then a hash of the uniforms
+the particle was stepped with). None of the three changes the dynamics.
 Observation keys: reading ``d`` in bits ``7 d .. 7 d + 6`` (the reference's ``SetReading``).
 
 Bounds as in the reference defaults: the upper bound is the shortest-path bound of Tag
 (``TagSPParticleUpperBound``); the default policy is its smart history-based rollout (``TagSHRPolicy``):
 tag after the "same cell" observation, else move from the most likely robot cell in a direction that
-neither doubles back nor runs into an obstacle, chosen pseudo-randomly (here by a hash of that cell, the
-last action and the clock, so that it is a deterministic function of the history); at the first step,
-any of the four moves. Rollouts run to the search depth, closed by ``-1 / (1 - gamma)``. The reference
+neither doubles back nor runs into an obstacle, chosen at random; at the first step, any of the four moves.
+The reference draws that choice from its global generator, afresh at every node and observation branch of a
+rollout; here it is a hash of that cell, the last action, the clock and the group's first particle's salt,
+a hash of the uniforms that particle has been stepped with (so searches stay deterministic under a trial
+budget). The salt matters: with a hash of cell, action and clock only, every rollout below one action path
+(the robot's cell is known, so the same for all) walked the same open-loop route whatever the readings, the
+lower bounds of sibling nodes were one shared walk instead of many independent ones, and the root's choice
+followed lucky walks (same 10 games, 1000 trials a step: -14.85 +- 1.02 without the salt, -10.31 +- 1.32
+with it, games 38.7 and 25.1 steps long). Rollouts run to the search depth, closed by ``-1 / (1 - gamma)``. The reference
 runs LaserTag with pruning constant lambda = 0.01. Whole rollouts run in one compiled call.
 """
 
@@ -49,7 +56,7 @@ BEAMS = ((0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, -1), (-1, 1))  
 BITS_PER_READING = 7
 SAME_CELL_READING = 101
 NOISE_SIGMA = 2.5  # [cells]
-COL_ROBOT, COL_OPPONENT, COL_LAST_ACTION, COL_CLOCK = range(4)
+COL_ROBOT, COL_OPPONENT, COL_LAST_ACTION, COL_CLOCK, COL_SALT = range(5)
 
 
 class LaserTag(BatchPOMDP):
@@ -59,7 +66,7 @@ class LaserTag(BatchPOMDP):
                  noise_sigma: float = NOISE_SIGMA) -> None:
         self.num_actions = 5
         self.discount = discount
-        self.state_dim = 4
+        self.state_dim = 5
         self.state_dtype = np.int64
         self.tag_reward = tag_reward
         self.floor = floor = TagFloor(rows, tag_reward)
@@ -147,7 +154,7 @@ class LaserTag(BatchPOMDP):
         """Every (robot, opponent) pair, uniformly weighted, before any action (reference ``InitialBelief``)."""
         nc = self.num_cells
         rob, opp = np.divmod(np.arange(nc * nc, dtype=np.int64), nc)
-        states = np.column_stack([rob, opp, np.full(nc * nc, -1), np.zeros(nc * nc, dtype=np.int64)])
+        states = np.column_stack([rob, opp, np.full(nc * nc, -1), np.zeros((nc * nc, 2), dtype=np.int64)])
         return states, np.full(nc * nc, 1.0 / (nc * nc))
 
     def start_belief(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,7 +163,7 @@ class LaserTag(BatchPOMDP):
         nc = self.num_cells
         opp = np.arange(nc, dtype=np.int64)
         states = np.column_stack([np.full(nc, int(start[COL_ROBOT])), opp, np.full(nc, int(start[COL_LAST_ACTION])),
-                                  np.full(nc, int(start[COL_CLOCK]))])
+                                  np.full(nc, int(start[COL_CLOCK])), np.full(nc, int(start[COL_SALT]))])
         return states, np.full(nc, 1.0 / nc)
 
     def sample_initial_state(self, rng):
@@ -166,7 +173,7 @@ class LaserTag(BatchPOMDP):
 
     def start_state(self, robot_cell: int, opponent_cell: int) -> np.ndarray:
         """The state row of a game that starts with the robot and the opponent in these cells."""
-        return np.array([robot_cell, opponent_cell, -1, 0], dtype=np.int64)
+        return np.array([robot_cell, opponent_cell, -1, 0, 0], dtype=np.int64)
 
 
 def _reading_distributions(ranges: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
@@ -193,6 +200,13 @@ def _mix(x):
     x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     return x ^ (x >> np.uint64(31))
+
+
+@njit(cache=True, inline="always")
+def _next_salt(salt, u):
+    """The salt after a step drawn with uniform ``u``: a hash of the old salt and ``u`` (63 bits, non-negative)."""
+    return np.int64(_mix(np.uint64(salt) * _GOLDEN + np.uint64(u * _TWO53) + np.uint64(0x632BE59BD9B4E019))
+                    >> np.uint64(1))
 
 
 @njit(cache=True, inline="always")
@@ -245,11 +259,12 @@ def _step_rows(states, actions, u, nc, next_rob_sa, opp_by_fifth, reward_sa, ter
         rewards[i], obs[i], terminal[i] = reward, key, ends
         nxt[i, COL_ROBOT], nxt[i, COL_OPPONENT] = nrob, nopp
         nxt[i, COL_LAST_ACTION], nxt[i, COL_CLOCK] = a, states[i, COL_CLOCK] + 1
+        nxt[i, COL_SALT] = _next_salt(states[i, COL_SALT], u[i])
     return nxt, rewards, obs, terminal
 
 
 @njit(cache=True, inline="always")
-def _shr_action(rob, opp, last, clock, work, s, e, weights, mass, seen, move):
+def _shr_action(rob, opp, last, clock, salt, work, s, e, weights, mass, seen, move):
     """The SHR action of the group ``work[s:e]`` (``rob``... are per-particle arrays; see the module docstring)."""
     i0 = work[s]
     if last[i0] < 0:
@@ -274,7 +289,7 @@ def _shr_action(rob, opp, last, clock, work, s, e, weights, mass, seen, move):
         if count == 0:  # walled in
             return 0
     h = _mix(np.uint64(cell) * _GOLDEN + np.uint64(last[i0] + 1) * np.uint64(0xD1B54A32D192ED03)
-             + np.uint64(clock[i0]) * np.uint64(0x8CB92BA72F3D8DD7))
+             + np.uint64(clock[i0]) * np.uint64(0x8CB92BA72F3D8DD7) + np.uint64(salt[i0]))
     return candidates[h % np.uint64(count)]
 
 
@@ -284,11 +299,12 @@ def _shr_actions(states, groups, weights, nc, move):
     out = np.empty(n, dtype=np.int64)
     rob, opp = states[:, COL_ROBOT].copy(), states[:, COL_OPPONENT].copy()
     last, clock = states[:, COL_LAST_ACTION].copy(), states[:, COL_CLOCK].copy()
+    salt = states[:, COL_SALT].copy()
     work, seg_start, seg_end, _, count = group_segments(groups)
     mass = np.zeros(nc)
     seen = np.empty(n, dtype=np.int64)
     for g in range(count):
-        a = _shr_action(rob, opp, last, clock, work, seg_start[g], seg_end[g], weights, mass, seen, move)
+        a = _shr_action(rob, opp, last, clock, salt, work, seg_start[g], seg_end[g], weights, mass, seen, move)
         for j in range(seg_start[g], seg_end[g]):
             out[work[j]] = a
     return out
@@ -306,6 +322,7 @@ def _shr_rollouts(states, groups, weights, u, gamma, nc, move, next_rob_sa, opp_
     first = np.zeros(n, dtype=np.int64)
     rob, opp = states[:, COL_ROBOT].copy(), states[:, COL_OPPONENT].copy()
     last, clock = states[:, COL_LAST_ACTION].copy(), states[:, COL_CLOCK].copy()
+    salt = states[:, COL_SALT].copy()
     work, seg_start, seg_end, seg_t, top = group_segments(groups)
     mass = np.zeros(nc)
     seen = np.empty(n, dtype=np.int64)
@@ -315,7 +332,7 @@ def _shr_rollouts(states, groups, weights, u, gamma, nc, move, next_rob_sa, opp_
         top -= 1
         s, e, t = seg_start[top], seg_end[top], seg_t[top]
         if t < horizon or t == 0:  # a group acts (at depth D only to name its first action)
-            a = _shr_action(rob, opp, last, clock, work, s, e, weights, mass, seen, move)
+            a = _shr_action(rob, opp, last, clock, salt, work, s, e, weights, mass, seen, move)
             if t == 0:
                 for j in range(s, e):
                     first[work[j]] = a
@@ -332,11 +349,12 @@ def _shr_rollouts(states, groups, weights, u, gamma, nc, move, next_rob_sa, opp_
                 if terminal:
                     break
                 rob[i], opp[i], last[i], clock[i] = nrob, nopp, a, clock[i] + 1
+                salt[i] = _next_salt(salt[i], u[t, i])
                 t += 1
                 if t == horizon:
                     values[i] += disc[t] * tail
                     break
-                a = _shr_action(rob, opp, last, clock, work, s, e, weights, mass, seen, move)
+                a = _shr_action(rob, opp, last, clock, salt, work, s, e, weights, mass, seen, move)
             continue
         alive = s
         for j in range(s, e):
@@ -347,6 +365,7 @@ def _shr_rollouts(states, groups, weights, u, gamma, nc, move, next_rob_sa, opp_
             if terminal:
                 continue
             rob[i], opp[i], last[i], clock[i] = nrob, nopp, a, clock[i] + 1
+            salt[i] = _next_salt(salt[i], u[t, i])
             keys[alive - s] = obs
             work[alive] = i
             alive += 1
