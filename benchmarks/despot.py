@@ -78,9 +78,7 @@ def run_episode(model: BatchPOMDP, config: DespotConfig, seed: int, max_steps: i
     belief_rng = np.random.default_rng([seed, 1])  # belief update draws
     drawn = model.sample_initial_state(world_rng)
     state = (drawn if start is None else np.asarray(start))[None, :]
-    start_belief = getattr(model, "start_belief", None)  # a model whose games start from what the agent knows
-    belief = (ParticleBelief.from_model(model, belief_rng) if start_belief is None
-              else ParticleBelief.from_particles(model, *start_belief(state[0]), belief_rng))
+    belief = ParticleBelief.from_model(model, belief_rng)  # the reference's InitialBelief
     solver = Despot(model, DespotConfig(**{**config.__dict__, "seed": seed}))
     discounted = undiscounted = 0.0
     trials = steps = 0

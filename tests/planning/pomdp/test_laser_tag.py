@@ -91,6 +91,33 @@ def test_the_default_policy_reads_only_the_history(model):
     assert acts[0] == model.default_action(group[:1], one, w)[0]
 
 
+def test_rollouts_of_different_nodes_walk_different_routes(model):
+    """The reference draws the SHR move afresh at every node: rollouts from nodes that share the robot's cell,
+    last action and clock, but not their particles, must not all walk one route (they did when the move was a
+    hash of cell, action and clock only, and the lower bounds of sibling nodes were one walk)."""
+    rng = np.random.default_rng(11)
+    f = model.floor
+    nodes = 40
+    states = np.tile(state(model, (5, 4), (9, 6), NORTH, 3), (nodes, 1))
+    states[:, 1] = rng.choice([f.cell_at(10, 6), f.cell_at(0, 6), f.cell_at(10, 0)], nodes)  # far, never tagged
+    states[:, 4] = rng.integers(0, 2**62, nodes)  # the salts of particles stepped with different uniforms
+    u = rng.random((30, nodes))
+    routes = set()
+    for i in range(nodes):  # each a node of one particle
+        s = states[i:i + 1].copy()
+        route = []
+        for t in range(8):
+            a = int(model.default_action(s, np.zeros(1, dtype=np.int64), np.ones(1))[0])
+            route.append(a)
+            s = model.step(s, a, u[t, i:i + 1]).next_states
+        routes.add(tuple(route))
+    assert len(routes) > nodes // 2
+    # and the salt follows the uniforms: the same uniforms give the same salt, others another
+    s = np.tile(state(model, (5, 4), (9, 6), NORTH, 3), (3, 1))
+    nxt = model.step(s, EAST, np.array([0.25, 0.25, 0.75])).next_states
+    assert nxt[0, 4] == nxt[1, 4] != nxt[2, 4] and (nxt[:, 4] >= 0).all()
+
+
 @pytest.mark.parametrize("depth", [0, 3, 89, 90])
 def test_the_compiled_rollout_equals_the_solvers_generic_rollout(model, depth):
     rng = np.random.default_rng(5)
@@ -147,19 +174,3 @@ def test_the_belief_localises_the_robot(model):
         belief.update(a, int(obs[0]), rng)
     robot_mass = np.bincount(belief.states[:, 0], weights=belief.weights, minlength=model.num_cells)
     assert robot_mass[true[0, 0]] > 0.5
-
-
-def test_a_game_starts_with_the_robot_in_its_own_cell_and_keeps_knowing_it(model):
-    """As the reference's InitialBelief: the robot's start cell is known, the opponent anywhere."""
-    rng = np.random.default_rng(3)
-    true = state(model, (0, 0), (10, 6))
-    belief = ParticleBelief.from_particles(model, *model.start_belief(true), rng)
-    assert (belief.states[:, 0] == true[0]).all()
-    opponent_mass = np.bincount(belief.states[:, 1], weights=belief.weights, minlength=model.num_cells)
-    np.testing.assert_allclose(opponent_mass, 1.0 / model.num_cells)
-    true = true[None]
-    for a in (NORTH, NORTH, EAST, WEST, SOUTH, EAST):  # moves into the wall at x = 0 included
-        true, _, obs, term = model.step(true, a, rng.random(1))
-        assert not term[0]
-        belief.update(a, int(obs[0]), rng)
-        assert (belief.states[:, 0] == true[0, 0]).all()  # deterministic moves: the robot's cell stays known

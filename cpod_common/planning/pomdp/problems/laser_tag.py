@@ -8,9 +8,9 @@ to the first obstacle, edge of the grid or the opponent (in cells, times sqrt(2)
 reading is ``floor(r - |n|)`` with ``n`` normal, sigma 2.5 cells (the reference's half-normal
 ``reading_distributions_``). When robot and opponent share a cell the robot sees that instead (every
 reading 101, the "same cell" observation). 4761 states, 5 actions, observations too many to enumerate.
-Both start uniformly at random; the robot knows its own start cell (:meth:`LaserTag.start_belief`, the
-reference's ``InitialBelief``), and as its moves are deterministic it keeps knowing it. Without that (the
-prior :meth:`LaserTag.initial_belief`, over every pair) it must also find itself from the readings.
+Both start uniformly at random, and a game starts from the reference's ``InitialBelief``
+(:meth:`LaserTag.initial_belief`): particles over every (robot, opponent) pair, so that the robot must also
+find itself from the readings; as its moves are deterministic, it keeps knowing its cell once it has.
 
 The reference draws the 8 obstacles at random from its root seed (``RandomMap(7, 11, 8)``); :data:`LASER_TAG_MAP`
 is the map it draws with seed 0 (``despot_laser_tag -r 0``), so that both can play the same games.
@@ -29,7 +29,7 @@ The reference draws that choice from its global generator, afresh at every node 
 rollout; here it is a hash of that cell, the last action, the clock and the group's first particle's salt,
 a hash of the uniforms that particle has been stepped with (so searches stay deterministic under a trial
 budget). The salt matters: with a hash of cell, action and clock only, every rollout below one action path
-(the robot's cell is known, so the same for all) walked the same open-loop route whatever the readings, the
+(once the robot knows its cell, the same for all) walked the same open-loop route whatever the readings, the
 lower bounds of sibling nodes were one shared walk instead of many independent ones, and the root's choice
 followed lucky walks (same 10 games, 1000 trials a step: -14.85 +- 1.02 without the salt, -10.31 +- 1.32
 with it, games 38.7 and 25.1 steps long). Rollouts run to the search depth, closed by ``-1 / (1 - gamma)``. The reference
@@ -156,15 +156,6 @@ class LaserTag(BatchPOMDP):
         rob, opp = np.divmod(np.arange(nc * nc, dtype=np.int64), nc)
         states = np.column_stack([rob, opp, np.full(nc * nc, -1), np.zeros((nc * nc, 2), dtype=np.int64)])
         return states, np.full(nc * nc, 1.0 / (nc * nc))
-
-    def start_belief(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The belief a game starts from (reference ``InitialBelief``): the robot in its start cell, the
-        opponent in any cell, uniformly weighted."""
-        nc = self.num_cells
-        opp = np.arange(nc, dtype=np.int64)
-        states = np.column_stack([np.full(nc, int(start[COL_ROBOT])), opp, np.full(nc, int(start[COL_LAST_ACTION])),
-                                  np.full(nc, int(start[COL_CLOCK])), np.full(nc, int(start[COL_SALT]))])
-        return states, np.full(nc, 1.0 / nc)
 
     def sample_initial_state(self, rng):
         """Robot and opponent cells uniformly at random (reference ``CreateStartState``)."""
