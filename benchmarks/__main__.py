@@ -1,6 +1,7 @@
 """`python -m benchmarks` (or `make bench`): every benchmark in turn, at settings that finish in minutes.
 
-Each one also runs alone, with more options: `python -m benchmarks.<name> --help`.
+Each one also runs alone, with more options: `python -m benchmarks.<name> --help`. `benchmarks.reference`
+(the reference C++ DESPOT on our start states) needs a checkout of it, so it runs only alone.
 """
 
 import sys

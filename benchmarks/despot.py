@@ -36,15 +36,19 @@ from cpod_common.planning.pomdp.model import BatchPOMDP
 
 from . import start_states
 
-# Trials per search CPU-second of the reference C++ DESPOT (AdaCompNUS/despot), as issue 19 measured them:
-# built Release with its own cmake (g++ 12) on this 2-core machine kind, run beside this benchmark one at a
-# time, K = 500, D = 90, gamma = 0.95, xi = 0.95, 1 s a step, 90 steps at most, its default bounds and lambda
-# (0.01 on Tag and LaserTag). The reference's -v 3 search statistics give, per step, "Trials: no." and the CPU
-# seconds of its trial loop ("Time (CPU s) ... total": clock() around Trial and Backup); the figure is all
-# trials over all those seconds. RockSample(7,8) on an idle machine (668-704 over runs), LaserTag 2,201-2,613
-# over 3 runs.
-REFERENCE_TRIALS_PER_CPU_SECOND = {"rocksample(7,8)": 704.0, "rocksample(11,11)": 497.0, "tag": 214.0,
-                                   "lasertag": 2400.0}
+# Trials per search CPU-second of the reference C++ DESPOT (AdaCompNUS/despot), measured beside this benchmark
+# on one idle machine of this 2-core kind (2026-12-22), one run at a time: built Release with its own cmake
+# (g++ 12), K = 500, D = 90, gamma = 0.95, xi = 0.95, 1 s a step, 90 steps at most, its default bounds and
+# lambda (0.01 on Tag and LaserTag), on the first 3 games of our 50-game lists (`python -m benchmarks.reference`
+# patches it to read them). Its -v 3 search statistics give, per step, "Trials: no." and the CPU seconds of its
+# trial loop ("Time (CPU s) ... total": clock() around Trial and Backup); the figure is all trials over all
+# those seconds, the better of two layouts: the 3 games in one process, or one process a game (its RockSample
+# rate falls over the life of a process: 259 against 398 on RS(7,8)). Its rate also falls within a game
+# (RS(7,8): 560-710 trials at a game's first step, 80-250 late in it), so a first step's figure overstates it.
+# The constants before these (704, 497, 214, 2,400: an earlier session, another machine of this kind, their
+# games not recorded) were higher on RockSample and LaserTag; 704 is what a first step of RS(7,8) gives here.
+REFERENCE_TRIALS_PER_CPU_SECOND = {"rocksample(7,8)": 398.0, "rocksample(11,11)": 216.0, "tag": 215.0,
+                                   "lasertag": 1336.0}
 
 
 def make_model(args: argparse.Namespace) -> tuple[BatchPOMDP, float]:
