@@ -32,8 +32,8 @@ budget). The salt matters: with a hash of cell, action and clock only, every rol
 (once the robot knows its cell, the same for all) walked the same open-loop route whatever the readings, the
 lower bounds of sibling nodes were one shared walk instead of many independent ones, and the root's choice
 followed lucky walks (same 10 games, 1000 trials a step: -14.85 +- 1.02 without the salt, -10.31 +- 1.32
-with it, games 38.7 and 25.1 steps long). Rollouts run to the search depth, closed by ``-1 / (1 - gamma)``. The reference
-runs LaserTag with pruning constant lambda = 0.01. Whole rollouts run in one compiled call.
+with it, games 38.7 and 25.1 steps long). Rollouts run to the search depth, closed by ``-1 / (1 - gamma)``.
+The reference runs LaserTag with pruning constant lambda = 0.01. Whole rollouts run in one compiled call.
 """
 
 from __future__ import annotations
