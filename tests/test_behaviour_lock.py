@@ -1,11 +1,15 @@
 """The behaviour lock: fixed trials give, to the bit, the decisions and the controls they gave when this test was
-written (issue #17: the package moved into wings, and nothing it computes may change with the move).
+written (issue #17: the package moved into wings, and nothing it computes may change with the move); on another
+CPU family, to the last bits of DESPOT's bounds (see :data:`BOUND_RTOL`).
 
 Per case, one short in-process lockstep trial (the engine of ``cpod run --in-process``, ``RunLog`` included):
 - every ego decision of the planner modes' T-junction and single-lane trials, under both ``[planner] occlusion``
   models: the tick, ``a_acc``, ``a_cpod``, DESPOT's root lower and upper bounds (``repr``, so exact) and its
   trial count;
-- the ``controls_digest`` (every control applied, every tick, hashed) of the trial.
+- a digest of the trial's controls (every control applied, every tick, to 9 significant digits, hashed). The
+  exact controls differ in their last bits between CPU families: on an AVX2-only AMD EPYC, 6 of the 7 exact
+  digests changed while every decision agreed with the literals to an ulp; the rounded digests were captured
+  there, at 0fd9233.
 
 The literals were captured on main at 1a2ccf0 with ``python -m tests.test_behaviour_lock``, which prints them.
 A change of the planner's model that is meant to change its decisions updates them on purpose; a refactoring
@@ -13,6 +17,7 @@ never does.
 """
 
 import dataclasses
+import hashlib
 
 import pytest
 
@@ -33,15 +38,20 @@ def trial(scenario_name: str, mode: str, occlusion: str, seconds: float = SECOND
     drawn = sc.draw(seed)
     sim = Simulation(sc, seed, agents=make_agents(sc, drawn, mode, seed), trial=drawn)
     log = RunLog()
+    digest = hashlib.sha256()  # RunLog's controls_digest, to 9 digits: exact controls differ in ulps by CPU
 
     def on_tick(s, controls):
         d = getattr(s.agents[s.ego], "last_decision", None)
         log.tick(s.world.tick - 1, controls, d if d is not None and d.tick == s.world.tick - 1 else None)
+        for vid in sorted(controls):
+            c = controls[vid]
+            applied = "held" if c is None else f"{c.acc:.9g} {c.steer:.9g}"
+            digest.update(f"{s.world.tick - 1} {vid} {applied}\n".encode())
 
     result = sim.run(on_tick)
     decisions = [(d.tick, d.a_acc, d.a_cpod, repr(d.planner.lower), repr(d.planner.upper), d.planner.trials)
                  for d in result.decisions]
-    return log.controls_digest, decisions
+    return digest.hexdigest(), decisions
 
 
 CASES = [("t_junction", "cpod", "hypotheses"), ("t_junction", "cpod", "paper"),
@@ -49,9 +59,9 @@ CASES = [("t_junction", "cpod", "hypotheses"), ("t_junction", "cpod", "paper"),
          ("t_junction", "cpwo", "hypotheses"), ("t_junction", "cpw", "hypotheses"),
          ("t_junction", "rule", "hypotheses")]
 
-EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr(upper), trials), ...])
+EXPECTED = {  # case: (digest of the controls, [(tick, a_acc, a_cpod, repr(lower), repr(upper), trials), ...])
     ('t_junction', 'cpod', 'hypotheses'): (
-        '296493d15408b82945300207436dafb6f2d5eacd00c234dc47d82c1dfde4f2c2',
+        '37679084f7846c0e83f56e4a8d1b6a894dc4ce1510fae2be679bb9339eb76f92',
         [
             (0, 'CONSTANT', 'DEACTIVE', '5.488349661488899', '7.697028546900491', 40),
             (5, 'CONSTANT', 'DEACTIVE', '5.913128900756674', '7.698168931097488', 40),
@@ -83,7 +93,7 @@ EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr
             (135, 'CONSTANT', 'DEACTIVE', '0.061165602090811975', '4.0435307865273895', 40),
         ]),
     ('t_junction', 'cpod', 'paper'): (
-        'a3f392960b8dd6a1252f7874f3834f07dbc70d271f37a6806b6a0e6d79e52f4a',
+        '15656e7bb932ef1db63cff0bfa0dc867380a06a1614e48a0a356185207d4a38b',
         [
             (0, 'CONSTANT', 'DEACTIVE', '5.708860910815361', '7.697028546900491', 40),
             (5, 'CONSTANT', 'DEACTIVE', '6.431682347529313', '7.698168931097489', 40),
@@ -115,7 +125,7 @@ EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr
             (135, 'CONSTANT', 'ACTIVE', '-1.1727208524878727', '4.0836581280479844', 40),
         ]),
     ('single_lane', 'cpod', 'hypotheses'): (
-        '8db88ddaf2927fb7b271e54dc52f8829445f59f51a452afcc8ada7fade427185',
+        'd3165e61fb3dfee0ff8b917feee65df3e6bd54e6dc83fc3a73a11a3e6f18d96c',
         [
             (0, 'ACCELERATE', 'DEACTIVE', '8.909916748842887', '12.71524544885065', 40),
             (5, 'CONSTANT', 'DEACTIVE', '10.394684857112473', '12.83028033264697', 40),
@@ -147,7 +157,7 @@ EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr
             (135, 'CONSTANT', 'DEACTIVE', '0.038079534947388596', '4.1862613458282505', 40),
         ]),
     ('single_lane', 'cpod', 'paper'): (
-        '37b25f2027b6a1b9f15f48e528b525b5c36661e9b5bed5b1700170242f7847d3',
+        'ecdf1f9fd9a552c406ecba92e9d12bc1b2833ff726ab09896ee791b867387a51',
         [
             (0, 'ACCELERATE', 'DEACTIVE', '9.71047391118828', '12.71524544885065', 40),
             (5, 'CONSTANT', 'DEACTIVE', '10.389189059797161', '12.830280332646973', 40),
@@ -179,7 +189,7 @@ EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr
             (135, 'CONSTANT', 'ACTIVE', '-0.027350567602637866', '4.40589368903652', 40),
         ]),
     ('t_junction', 'cpwo', 'hypotheses'): (
-        '296493d15408b82945300207436dafb6f2d5eacd00c234dc47d82c1dfde4f2c2',
+        '37679084f7846c0e83f56e4a8d1b6a894dc4ce1510fae2be679bb9339eb76f92',
         [
             (0, 'CONSTANT', 'DEACTIVE', '5.488349661488899', '7.697028546900491', 40),
             (5, 'CONSTANT', 'DEACTIVE', '5.913128900756674', '7.698168931097488', 40),
@@ -211,7 +221,7 @@ EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr
             (135, 'CONSTANT', 'DEACTIVE', '0.06116560209081199', '3.661465588640084', 40),
         ]),
     ('t_junction', 'cpw', 'hypotheses'): (
-        'd47a45f56dab338bbda0cc06340d438916ee6060a3e33061bd4fd15111d98e88',
+        '67127869390aa17a934f0e6ca7439f3892987d1c0362a5a182e6beb348133922',
         [
             (0, 'CONSTANT', 'ACTIVE', '5.488349661488899', '7.697028546900491', 40),
             (5, 'CONSTANT', 'ACTIVE', '5.888402011634332', '7.698168931097488', 40),
@@ -243,7 +253,7 @@ EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr
             (135, 'CONSTANT', 'ACTIVE', '0.06522361366122789', '4.044477417725165', 40),
         ]),
     ('t_junction', 'rule', 'hypotheses'): (
-        '296493d15408b82945300207436dafb6f2d5eacd00c234dc47d82c1dfde4f2c2',
+        '37679084f7846c0e83f56e4a8d1b6a894dc4ce1510fae2be679bb9339eb76f92',
         [
             (0, 'CONSTANT', 'DEACTIVE', '5.488349661488899', '7.697028546900491', 40),
             (5, 'CONSTANT', 'DEACTIVE', '5.913128900756674', '7.698168931097488', 40),
@@ -277,11 +287,36 @@ EXPECTED = {  # case: (controls_digest, [(tick, a_acc, a_cpod, repr(lower), repr
 }
 
 
+# The bounds are sums over particles, some of them by BLAS (``np.dot``), whose kernel, and so its order of
+# summation, OpenBLAS picks by the CPU: on another CPU family a bound may differ in its last bits (seen: one ulp,
+# 6.836955520641165 against ...164, on an AVX2-only AMD EPYC against the literals' machine). The actions, trial
+# counts and controls must still be the same; the bounds agree to this relative tolerance, far below any change
+# that a refactoring could make and go unnoticed (the smallest bound moves of a model change are ~1e-4).
+BOUND_RTOL = 1e-12
+
+
+def same_decisions(got, want) -> bool:
+    """Equal actions, ticks and trial counts; bounds equal to within :data:`BOUND_RTOL` (see above)."""
+    return len(got) == len(want) and all(
+        g[:3] == w[:3] and g[5] == w[5]
+        and all(abs(float(a) - float(b)) <= BOUND_RTOL * max(abs(float(b)), 1.0) for a, b in zip(g[3:5], w[3:5]))
+        for g, w in zip(got, want))
+
+
+def test_the_comparison_tolerates_last_bits_and_nothing_more():
+    want = [(5, 'CONSTANT', 'DEACTIVE', '6.836955520641165', '7.8749206701181675', 40)]
+    assert same_decisions([(5, 'CONSTANT', 'DEACTIVE', '6.836955520641164', '7.8749206701181675', 40)], want)
+    assert not same_decisions([(5, 'CONSTANT', 'DEACTIVE', '6.8369555206', '7.8749206701181675', 40)], want)
+    assert not same_decisions([(5, 'CONSTANT', 'ACTIVE', '6.836955520641165', '7.8749206701181675', 40)], want)
+    assert not same_decisions([(5, 'CONSTANT', 'DEACTIVE', '6.836955520641165', '7.8749206701181675', 39)], want)
+    assert not same_decisions(want * 2, want)
+
+
 @pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
 def test_the_trial_decides_and_drives_as_it_did(case):
     digest, decisions = trial(*case)
     want_digest, want_decisions = EXPECTED[case]
-    assert decisions == want_decisions
+    assert same_decisions(decisions, want_decisions), (decisions, want_decisions)
     assert digest == want_digest
 
 
