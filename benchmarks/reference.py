@@ -28,6 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import start_states
+from .despot import make_model, problem_name
+
 HOOK = Path(__file__).with_name("reference_start_states.h")
 HOOK_CALL = "\tstd::vector<int> cpod_start;\n\tif (CpodNextStart(cpod_start))\n"
 # file, the line after which the include goes, the function's first line, and the hook's return statement
@@ -134,6 +137,8 @@ def game_lines(path: Path) -> tuple[list[str], list[str]]:
 
 def run(args: argparse.Namespace) -> int:
     checkout = Path(args.checkout)
+    model, _ = make_model(argparse.Namespace(**vars(args), tag_rollout_cut=None))
+    start_states.read(args.start_states, problem_name(args), model)  # refuses another problem's file, a bad line
     header, games = game_lines(Path(args.start_states))
     games = games[:args.games] if args.games else games
     prog = command(checkout / "build", args.problem, args.size, args.rocks)
@@ -196,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
             for log in args.logs:
                 total = total + parse_log(Path(log).read_text(), log)
             report(total, f"{len(args.logs)} logs")
-    except (ReferenceError, OSError) as e:
+    except (ReferenceError, OSError, ValueError) as e:
         print(f"benchmarks.reference: error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -328,6 +328,8 @@ class EnvelopeGate:
         return env, None, ""
 
     def check(self, src: str, data):
+        """:meth:`check_envelope`, then the signed body decoded and matched with the envelope:
+        ``(message, None, "")`` or ``(None, reason, detail)``."""
         from .rejections import reason_of
 
         env, reason, detail = self.check_envelope(src, data)

@@ -164,8 +164,9 @@ class VehicleNode:
                 if is_put(value) and src != self.vid:
                     smap, reason, detail = self.gate.check(src, payload(value))
                     if smap is None:
-                        raise MessageError(f"raw map of {src!r}: {reason}: {detail}")
-                    self.latency["raw"].append((smap.sender, smap.seq, monotonic()))
+                        self.rejected.add(KEY_KINDS[kind], reason, detail)
+                    else:
+                        self.latency["raw"].append((smap.sender, smap.seq, monotonic()))
         except MessageError as e:
             self.rejected.error(KEY_KINDS.get(kind, kind), e)
 

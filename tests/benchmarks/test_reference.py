@@ -1,5 +1,6 @@
 """The reference tool: its log figures, and the hook it adds to a checkout (the C++ build itself is not run here)."""
 
+import numpy as np
 import pytest
 
 from benchmarks import reference
@@ -60,3 +61,14 @@ def test_a_checkout_of_another_layout_is_refused_by_name(tmp_path):
     (root / rel).write_text((root / rel).read_text().replace(function, "State* Other() const {\n"))
     with pytest.raises(reference.ReferenceError, match="CreateStartState.*found it 0 times"):
         reference.patch(root)
+
+
+def test_a_start_state_file_of_another_problem_is_refused_before_anything_runs(tmp_path, capsys):
+    from benchmarks import start_states
+    from cpod_common.planning.pomdp.problems import Tag
+
+    tag = Tag()
+    path = tmp_path / "tag.txt"
+    start_states.write(path, "tag", tag, [tag.sample_initial_state(np.random.default_rng(0))])
+    assert reference.main(["run", str(tmp_path), "--problem", "rocksample", "--start-states", str(path)]) == 2
+    assert "start states of tag, not of rocksample(7,8)" in capsys.readouterr().err
