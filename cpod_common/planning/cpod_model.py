@@ -85,7 +85,8 @@ class CpodConfig:
     # observation bins
     speed_bin: float = 1.0  # [m/s]
     # a vehicle's chance a step to change its intention (to one of the other three); 0 is the paper's constant
-    # intention while planning; occlusion "hypotheses" plans with the tracker's switch_prob [-]
+    # intention while planning, which occlusion "paper" keeps; "hypotheses" plans with a scenario's own value, else
+    # with the tracker's switch_prob (EgoAgent) [-]
     intention_switch: float = 0.0
 
     @classmethod

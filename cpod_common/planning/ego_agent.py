@@ -24,6 +24,7 @@ from .cpod_model import (ACC_NAMES, ACTIVE, CPOD_NAMES, DEACTIVE, GRID, CpodMode
                          PlanningContext, RouteTables, ego_command)
 from ..world.intention import Intention
 from .iov import identify_iov
+from .map_value import SearchInputs
 from ..world.kinematics import PurePursuit
 from ..wire.messages import Control, Decision, PlannerStats, SensingMap, SensorFrame
 from .occluded_vehicles import UnseenVehicles
@@ -69,10 +70,15 @@ class EgoAgent:
         self.allowed = ego_allowed_speeds(self.route, self.cfg.model.comfort_decel, self.tables.v_ref.shape[1] * GRID)
         self.ego_value = EgoValueTable.build(self.allowed, self.goal_s, self.cfg.model, self.cfg.discount,
                                              self.cfg.search_depth)
-        if self.cfg.occlusion == "hypotheses" and "intention_switch" not in scenario.planner.get("model", {}):
-            # beyond the paper: plan with the tracker's own switching, unless the scenario sets its own
-            self.cfg = dataclasses.replace(self.cfg, model=dataclasses.replace(
-                self.cfg.model, intention_switch=self.cfg.belief.switch_prob))
+        # a vehicle's intention while planning: constant with the paper's model (its §IV-B); beyond the paper, with
+        # "hypotheses", it switches with the scenario's own [planner.model] intention_switch, else the tracker's
+        if self.cfg.occlusion == "paper":
+            switch = 0.0
+        elif "intention_switch" in scenario.planner.get("model", {}):
+            switch = self.cfg.model.intention_switch
+        else:
+            switch = self.cfg.belief.switch_prob
+        self.cfg = dataclasses.replace(self.cfg, model=dataclasses.replace(self.cfg.model, intention_switch=switch))
         self.beliefs = BeliefTracker(self.context, self.vehicle_id, self.cfg.belief)
         self.unseen = (UnseenVehicles(scenario, self.context, self.tables, spec.route, self.cfg.track_memory_s)
                        if self.cfg.occlusion == "hypotheses" else None)
@@ -87,6 +93,7 @@ class EgoAgent:
         self.a_acc, self.a_cpod = 2, DEACTIVE  # CONSTANT, DEACTIVE until the first decision
         self.iov: str | None = None
         self.last_decision: Decision | None = None
+        self.last_search: SearchInputs | None = None  # what the last decision's search started from
         self.last_iov_map: SensingMap | None = None
         self._prev_iov_speed: float | None = None
         self.v2v_bytes = 0
@@ -141,12 +148,13 @@ class EgoAgent:
         model = CpodModel(ctx, self.tables, self.cfg.model, self.cfg.discount, pinned_cpod=cpod_pin)
         rng = np.random.default_rng([self.seed, PLANNER_STREAM, frame.tick])
         particles, weights = self._particles(model, rng, frame)
-        solver = Despot(model, DespotConfig(
+        config = DespotConfig(
             num_scenarios=self.cfg.num_scenarios, search_depth=self.cfg.search_depth, xi=self.cfg.xi,
             pruning_constant=self.cfg.pruning_constant, time_per_move=self.cfg.time_per_move,
             max_trials=self.cfg.max_trials, max_policy_sim_len=self.cfg.rollout_depth,
-            seed=int(rng.integers(2**31))))
-        result = solver.search_particles(particles, weights)
+            seed=int(rng.integers(2**31)))
+        self.last_search = SearchInputs(model, particles, weights, config)  # for map_value; the next decide drops it
+        result = Despot(model, config).search_particles(particles, weights)
         cpod, acc = model.full_action(result.action)
         self.a_acc, self.a_cpod = int(acc), int(cpod)
         beliefs = {vid: tuple(float(p) for p in b) for vid, b in self.beliefs.beliefs().items()}

@@ -45,8 +45,9 @@ MEANINGS = {
     "planner.model.time_headway": "an obstacle's desired time gap to the vehicle ahead",
     "planner.model.yield_margin_s": "the time a zone must stay free after a vehicle clears it",
     "planner.model.speed_bin": "the width of a speed bin of the discretised observation",
-    "planner.model.intention_switch": "a vehicle's chance a planning step to change its intention; unset, 0 with "
-                                      "occlusion \"paper\" and the tracker's switch_prob (0.02) with \"hypotheses\"",
+    "planner.model.intention_switch": "with occlusion \"hypotheses\", a vehicle's chance a planning step to change "
+                                      "its intention (unset: the tracker's switch_prob, 0.02); the paper's model "
+                                      "keeps intentions constant (0)",
 }
 
 

@@ -198,10 +198,13 @@ def test_hypotheses_plan_with_the_trackers_switching_unless_the_scenario_sets_it
     trial = single_lane.draw(0)
     ctx = RoadContext.build(single_lane)
     spec = trial.vehicles["ego"]
-    default = EgoAgent(single_lane, spec, mode="cpod", seed=0, road_context=ctx)
+    plain = dataclasses.replace(single_lane, planner={})
+    default = EgoAgent(plain, spec, mode="cpod", seed=0, road_context=ctx)
     assert default.cfg.occlusion == "hypotheses"
     assert default.cfg.model.intention_switch == default.cfg.belief.switch_prob > 0
-    own = dataclasses.replace(single_lane, planner={"model": {"intention_switch": 0.0}})
-    assert EgoAgent(own, spec, mode="cpod", seed=0, road_context=ctx).cfg.model.intention_switch == 0.0
-    paper = dataclasses.replace(single_lane, planner={"occlusion": "paper"})
-    assert EgoAgent(paper, spec, mode="cpod", seed=0, road_context=ctx).cfg.model.intention_switch == 0.0
+    for value in (0.0, 0.07):
+        own = dataclasses.replace(single_lane, planner={"model": {"intention_switch": value}})
+        assert EgoAgent(own, spec, mode="cpod", seed=0, road_context=ctx).cfg.model.intention_switch == value
+        # the paper's model keeps every intention constant while planning, whatever the scenario sets
+        paper = dataclasses.replace(single_lane, planner={"occlusion": "paper", "model": {"intention_switch": value}})
+        assert EgoAgent(paper, spec, mode="cpod", seed=0, road_context=ctx).cfg.model.intention_switch == 0.0

@@ -1,0 +1,42 @@
+"""``python -m cpod_common.runner.map_value``: the map's value at every decision of a trial, searched beside the
+trial (which decides as it would without it); bad flags get an error that names them."""
+
+import dataclasses
+
+import pytest
+
+from cpod_common.planning.ego_agent import EgoAgent
+from cpod_common.runner import map_value
+from cpod_common.runner.simulation import Simulation, default_agents
+from cpod_common.world import scenarios
+
+
+def test_seed_ranges_and_their_errors():
+    assert list(map_value.seed_range("3")) == [3]
+    assert list(map_value.seed_range("0-2")) == [0, 1, 2]
+    for bad in ("x", "5-2", "1-y"):
+        with pytest.raises(ValueError, match="--seeds"):
+            map_value.seed_range(bad)
+
+
+def test_bad_flags_are_named(capsys):
+    assert map_value.main(["--seeds", "two"]) == 2
+    assert "--seeds" in capsys.readouterr().err
+    assert map_value.main(["--trials", "0"]) == 2
+    assert "--trials" in capsys.readouterr().err
+    assert map_value.main(["--occlusion", "psychic"]) == 2
+    assert "psychic" in capsys.readouterr().err
+    assert map_value.main(["--scenario", "/nonexistent/road.toml"]) == 2
+    assert "road.toml" in capsys.readouterr().err
+
+
+def test_the_value_is_searched_beside_the_trial_which_decides_as_without_it():
+    sc = scenarios.load("single_lane")
+    sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, max_time=2.5))
+    rows = map_value.trial_values(sc, 3, trials=60)
+    drawn = sc.draw(3)
+    agents = default_agents(sc, drawn)
+    agents["ego"] = EgoAgent(sc, drawn.vehicles["ego"], mode="cpod", seed=3)
+    plain = Simulation(sc, 3, agents=agents, trial=drawn).run().decisions
+    assert [(r[0], r[1], r[2]) for r in rows] == [(d.t, d.a_acc, d.a_cpod) for d in plain]
+    assert len(rows) >= 5 and all(isinstance(r[3], float) and isinstance(r[4], float) for r in rows)  # IOV ahead
