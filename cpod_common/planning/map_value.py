@@ -4,7 +4,7 @@ R_comm.
 ``value_of_the_map`` searches the decision's own particles again with R_comm = 0 and returns the best ACTIVE root
 action's lower bound less the best DEACTIVE one's. It is 0 where ACTIVE shows the search nothing that changes
 the decisions that follow, and above the price ``-r_comm`` where the search would buy the map for what it
-reveals. ``python -m benchmarks.map_value`` prints it at every decision of a trial.
+reveals. ``python -m cpod_common.runner.map_value`` prints it at every decision of a trial.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def value_of_the_map(search: SearchInputs, trials: int | None = None) -> float:
     config = search.config if trials is None else dataclasses.replace(search.config, max_trials=trials)
     solver = Despot(free, config)
     solver.search_particles(search.particles, search.weights)
-    if solver.root.children is None:  # the root's bounds met before a trial: no action, no map, can do better
+    if solver.root.children is None:  # the root's bounds met before any trial: no choice left for a map to change
         return 0.0
     q = {c.action: c.lower for c in solver.root.children}
     return max(q[action_of(ACTIVE, a)] for a in range(3)) - max(q[action_of(DEACTIVE, a)] for a in range(3))

@@ -13,12 +13,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..planning.ego_agent import EgoAgent
 from ..planning.map_value import value_of_the_map
 from ..planning.planner_config import PlannerConfig
 from ..world import scenarios
 from .evaluation import EvalError, check_occlusion, with_occlusion
-from .simulation import Simulation, default_agents
+from .service_agents import make_agents
+from .simulation import Simulation
 
 
 def seed_range(text: str) -> range:
@@ -36,8 +36,8 @@ def seed_range(text: str) -> range:
 def trial_values(scenario: "scenarios.Scenario", seed: int, trials: int):
     """Per cpod decision of one trial: (t, a_acc, a_cpod, value at its own budget, value at ``trials``)."""
     drawn = scenario.draw(seed)
-    agents = default_agents(scenario, drawn)
-    ego = agents[scenario.ego.id] = EgoAgent(scenario, drawn.vehicles[scenario.ego.id], mode="cpod", seed=seed)
+    agents = make_agents(scenario, drawn, "cpod", seed)  # as cpod eval's in-process trials
+    ego = agents[scenario.ego.id]
     rows = []
 
     def on_tick(sim, controls):

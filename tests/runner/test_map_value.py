@@ -5,9 +5,9 @@ import dataclasses
 
 import pytest
 
-from cpod_common.planning.ego_agent import EgoAgent
 from cpod_common.runner import map_value
-from cpod_common.runner.simulation import Simulation, default_agents
+from cpod_common.runner.service_agents import make_agents
+from cpod_common.runner.simulation import Simulation
 from cpod_common.world import scenarios
 
 
@@ -35,8 +35,6 @@ def test_the_value_is_searched_beside_the_trial_which_decides_as_without_it():
     sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, max_time=2.5))
     rows = map_value.trial_values(sc, 3, trials=60)
     drawn = sc.draw(3)
-    agents = default_agents(sc, drawn)
-    agents["ego"] = EgoAgent(sc, drawn.vehicles["ego"], mode="cpod", seed=3)
-    plain = Simulation(sc, 3, agents=agents, trial=drawn).run().decisions
+    plain = Simulation(sc, 3, agents=make_agents(sc, drawn, "cpod", 3), trial=drawn).run().decisions
     assert [(r[0], r[1], r[2]) for r in rows] == [(d.t, d.a_acc, d.a_cpod) for d in plain]
     assert len(rows) >= 5 and all(isinstance(r[3], float) and isinstance(r[4], float) for r in rows)  # IOV ahead
