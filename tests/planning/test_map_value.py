@@ -33,3 +33,9 @@ def test_a_pinned_model_has_no_map_to_value(crossing):
     pinned = CpodModel(m.ctx, m.tables, m.cfg, m.discount, pinned_cpod=1)
     with pytest.raises(ValueError, match="pinned"):
         value_of_the_map(search_of(pinned))
+
+
+def test_nothing_left_to_decide_is_worth_nothing(crossing):
+    goal = crossing[2]
+    search = search_of(model(crossing, 105.0, 130.0, ego_s=goal - 3.0))  # a step from its goal: bounds meet at once
+    assert value_of_the_map(search) == 0.0
