@@ -15,6 +15,7 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+STEP_TIMEOUT_S = 900  # a guard against a hang only: the whole test takes ~35 s idle; a step ran past 300 s under load
 COPY_IGNORE = shutil.ignore_patterns(".venv", ".git", "runs", "build", "*.egg-info", "__pycache__", ".pytest_cache",
                                      ".hypothesis", "*.rrd")
 
@@ -30,7 +31,7 @@ def test_a_wheel_in_a_fresh_venv_lists_the_scenarios_and_runs_a_trial(tmp_path):
     src = tmp_path / "src"
     shutil.copytree(ROOT, src, ignore=COPY_IGNORE)
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", ".", "-w", str(tmp_path / "dist")],
-                       cwd=src, capture_output=True, text=True, timeout=300)
+                       cwd=src, capture_output=True, text=True, timeout=STEP_TIMEOUT_S)
     assert r.returncode == 0, r.stderr[-2000:]
     (wheel,) = (tmp_path / "dist").glob("cpod-*.whl")
     venv = tmp_path / "venv"
@@ -39,7 +40,7 @@ def test_a_wheel_in_a_fresh_venv_lists_the_scenarios_and_runs_a_trial(tmp_path):
     site = Path(subprocess.run([py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                capture_output=True, text=True, check=True).stdout.strip())
     r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--quiet", "--no-deps", str(wheel)],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=STEP_TIMEOUT_S)
     assert r.returncode == 0, r.stderr[-2000:]
     (site / "cpod-deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     work = tmp_path / "elsewhere"  # not the source tree: nothing to import from the working directory
@@ -52,7 +53,8 @@ def test_a_wheel_in_a_fresh_venv_lists_the_scenarios_and_runs_a_trial(tmp_path):
     assert set(listed) == shipped
     assert all(Path(path).is_relative_to(site) for path in listed.values()), listed
     r = subprocess.run([cpod, "run", "--in-process", "--scenario", "t_junction", "--ego-mode", "cpod", "--seed", "1",
-                        "--quiet", "--out", str(work / "run")], cwd=work, capture_output=True, text=True, timeout=300)
+                        "--quiet", "--out", str(work / "run")], cwd=work, capture_output=True, text=True,
+                       timeout=STEP_TIMEOUT_S)
     assert r.returncode == 0, r.stderr[-2000:]
     res = json.loads((work / "run" / "results.json").read_text())
     assert res["scenario"] == "t_junction" and res["mode"] == "cpod" and res["ticks"] > 100
