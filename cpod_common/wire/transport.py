@@ -59,6 +59,8 @@ BRIDGE_ID = BRIDGE  # the bridge's identity (cpod_common.wire.roster)
 CLOCKS = ("lockstep", "realtime")
 EXIT_USAGE = 2  # bad flags, bad scenario
 EXIT_STARTUP = 3  # the run could not start (peers missing after the startup timeout)
+EXIT_WORLD_LOST = 5  # a vehicle or the bridge: the world went away mid-run and never said the run was over
+WORLD_GONE_GRACE_S = 5.0  # how long the world's done Tick, or its token again, is awaited once its token has gone [s]
 
 
 class UsageError(ValueError):
@@ -545,6 +547,16 @@ def stay_while(alive: Callable[[], bool], inbox: Inbox, handle: Callable, stoppi
             handle(ev)
     if not alive():
         stopping.wait(then_s)
+
+
+def world_lost(inbox: Inbox, handle: Callable, back_or_done: Callable[[], bool], stopping: threading.Event,
+               grace_s: float = WORLD_GONE_GRACE_S) -> bool:
+    """The world's token went away mid-run: handle events for up to ``grace_s``, in case its done Tick is still
+    on the way or its token comes back (``back_or_done()``). True when neither came and no stop signal did: the
+    run is lost, and the caller exits ``EXIT_WORLD_LOST`` rather than waiting forever for a tick."""
+    if inbox.pump_until(back_or_done, time.monotonic() + grace_s, handle, stopping):
+        return False
+    return not stopping.is_set()
 
 
 def install_stop_signals(inbox: Inbox) -> threading.Event:

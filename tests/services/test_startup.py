@@ -1,5 +1,6 @@
 """Services started by hand: they find each other through `cpod router`, say what they wait for, give up with
-a hint, announce themselves when up, and refuse to run another trial than the world's (the run manifest).
+a hint, announce themselves when up, and refuse to run another trial than the world's (the run manifest); once
+the run is on, a world that goes away without ending it ends them too, with an error that says so.
 
 Every service here is a Zenoh client of a real router process on a free loopback port (never the well-known
 7447: the machine is shared), as the README's recipe runs them, only with that port in CPOD_CONNECT.
@@ -177,3 +178,34 @@ def test_a_wrong_login_fails_at_once_not_after_the_timeout(tmp_path):
                     tmp_path, CPOD_RUN_ID=run_id("login"))
         code, err = finish(iov)
         assert code == 3 and time.monotonic() - t0 < 10 and "waiting for" not in err, err
+
+
+def test_a_world_killed_mid_run_ends_every_service_by_hand_with_an_error(router, tmp_path):
+    """Outside `cpod run` nobody stops the others when the world dies: each one notices its token gone, waits
+    WORLD_GONE_GRACE_S for a done Tick that never comes, and exits 5 naming the tick, never waiting forever."""
+    rid = run_id("worldlost")
+    scenario = str(fast_scenario("t_junction", tmp_path))
+    world = start(["services.world", "--scenario", scenario], router, tmp_path, CPOD_RUN_ID=rid)
+    services = {"bridge": ["v2v_bridge"], "iov": ["iov", "--vehicle", "iov"], "hidden": ["iov", "--vehicle", "hidden"],
+                "ego": ["ego", "--ego-mode", "driver"]}
+    others = {name: start(["services." + args[0], "--scenario", scenario, *args[1:]], router, tmp_path,
+                          CPOD_RUN_ID=rid) for name, args in services.items()}
+    try:
+        deadline = time.monotonic() + 90
+        for line in world.stdout:  # the world's line per simulated second
+            if line.split()[:1] == ["2.0"] or time.monotonic() > deadline:
+                break
+        assert world.poll() is None, "the world ended before t = 2 s"
+        world.kill()
+        world.wait()
+        t_killed = time.monotonic()
+        for name, proc in others.items():
+            code, err = finish(proc, timeout=30)
+            assert code == 5, f"{name}: {err[-2000:]}"
+            (line,) = [ln for ln in err.splitlines() if "error:" in ln]
+            assert "the world went away at tick " in line and "before the end of the run" in line, f"{name}: {line}"
+        assert time.monotonic() - t_killed < 20  # the grace (5 s) and a little more, not a test's timeout
+    finally:
+        for proc in [world, *others.values()]:
+            if proc.poll() is None:
+                stop(proc)
