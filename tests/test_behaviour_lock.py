@@ -18,7 +18,6 @@ of unseen traffic and planning switch rate (``scenarios/single_lane.toml``).
 """
 
 import dataclasses
-import hashlib
 
 import pytest
 
@@ -29,6 +28,7 @@ from cpod_common.runner.simulation import Simulation
 
 SECONDS = 14.0  # each trial stops here (28 decisions at 2 Hz)
 SEED = 4
+CONTROL_DIGITS = 9  # the controls' digest holds to 9 significant digits: exact controls differ in ulps by CPU
 
 
 def trial(scenario_name: str, mode: str, occlusion: str, seconds: float = SECONDS, seed: int = SEED):
@@ -38,21 +38,16 @@ def trial(scenario_name: str, mode: str, occlusion: str, seconds: float = SECOND
                              planner={**sc.planner, "occlusion": occlusion})
     drawn = sc.draw(seed)
     sim = Simulation(sc, seed, agents=make_agents(sc, drawn, mode, seed), trial=drawn)
-    log = RunLog()
-    digest = hashlib.sha256()  # RunLog's controls_digest, to 9 digits: exact controls differ in ulps by CPU
+    log = RunLog(digits=CONTROL_DIGITS)
 
     def on_tick(s, controls):
         d = getattr(s.agents[s.ego], "last_decision", None)
         log.tick(s.world.tick - 1, controls, d if d is not None and d.tick == s.world.tick - 1 else None)
-        for vid in sorted(controls):
-            c = controls[vid]
-            applied = "held" if c is None else f"{c.acc:.9g} {c.steer:.9g}"
-            digest.update(f"{s.world.tick - 1} {vid} {applied}\n".encode())
 
     result = sim.run(on_tick)
     decisions = [(d.tick, d.a_acc, d.a_cpod, repr(d.planner.lower), repr(d.planner.upper), d.planner.trials)
                  for d in result.decisions]
-    return digest.hexdigest(), decisions
+    return log.controls_digest, decisions
 
 
 CASES = [("t_junction", "cpod", "hypotheses"), ("t_junction", "cpod", "paper"),

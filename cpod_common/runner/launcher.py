@@ -65,16 +65,21 @@ def decision_dict(d: Decision) -> dict:
 
 
 class RunLog:
-    """What both engines record per tick: the Decisions, and a digest of every Control applied."""
+    """What both engines record per tick: the Decisions, and a digest of every Control applied.
 
-    def __init__(self):
+    ``digits``: the controls go into the digest to that many significant digits (None: exactly, ``repr``), for
+    a digest that holds across CPU families, whose last bits differ (tests/test_behaviour_lock.py)."""
+
+    def __init__(self, digits: int | None = None):
         self._digest = hashlib.sha256()
+        self._show = repr if digits is None else (lambda v: f"{v:.{digits}g}")
         self.decisions: list[dict] = []
 
     def tick(self, k: int, controls: dict[str, Control | None], decision: Decision | None) -> None:
+        show = self._show
         for vid in sorted(controls):
             c = controls[vid]
-            self._digest.update(f"{k} {vid} {'held' if c is None else f'{c.acc!r} {c.steer!r}'}\n".encode())
+            self._digest.update(f"{k} {vid} {'held' if c is None else f'{show(c.acc)} {show(c.steer)}'}\n".encode())
         if decision is not None:
             self.decisions.append(decision_dict(decision))
 
