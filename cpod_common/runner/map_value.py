@@ -13,23 +13,25 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..command_line import OneLineParser
 from ..planning.map_value import value_of_the_map
 from ..planning.planner_config import PlannerConfig
 from ..world import scenarios
+from .eval_cli import _int
 from .evaluation import EvalError, check_occlusion, with_occlusion
 from .service_agents import make_agents
 from .simulation import Simulation
 
 
 def seed_range(text: str) -> range:
-    """``"0-4"`` or ``"7"``: the seeds, inclusive; else a ValueError naming the text."""
+    """``"0-4"`` or ``"7"``: the seeds, inclusive (an argparse ``type=``; a bad text is named)."""
     lo, _, hi = text.partition("-")
     try:
         first, last = int(lo), int(hi or lo)
     except ValueError:
-        raise ValueError(f"--seeds: expected N or N-M, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected N or N-M, got {text!r}") from None
     if last < first:
-        raise ValueError(f"--seeds: {text!r} is empty")
+        raise argparse.ArgumentTypeError(f"{text!r} is empty")
     return range(first, last + 1)
 
 
@@ -55,26 +57,23 @@ def trial_values(scenario: "scenarios.Scenario", seed: int, trials: int):
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m cpod_common.runner.map_value", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m cpod_common.runner.map_value", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="single_lane", help="a scenario name or a TOML path")
-    p.add_argument("--seeds", default="0", help="N or N-M, inclusive (default: 0)")
-    p.add_argument("--trials", type=int, default=400, help="the larger search's trial budget (default: 400)")
+    p.add_argument("--seeds", type=seed_range, default=range(1), help="N or N-M, inclusive (default: 0)")
+    p.add_argument("--trials", type=_int("a positive number of trials", 1), default=400,
+                   help="the larger search's trial budget")
     p.add_argument("--occlusion", default=None, help="paper or hypotheses, over the scenario's [planner] occlusion")
     args = p.parse_args(argv)
     try:
-        seeds = seed_range(args.seeds)
-        if args.trials <= 0:
-            raise ValueError(f"--trials: expected a positive count, got {args.trials}")
         scenario = scenarios.load(args.scenario)
         if args.occlusion is not None:
             check_occlusion(args.occlusion)
             scenario = with_occlusion(scenario, args.occlusion)
         price = -PlannerConfig.from_table(scenario.planner).model.r_comm
     except (ValueError, OSError, EvalError) as e:
-        print(f"map_value: {e}", file=sys.stderr)
-        return 2
+        p.error(str(e))  # one line, exit 2
     print(f"{scenario.name}: the IOV's map's value to the model (R_comm = 0), against its price {price:g}")
-    for seed in seeds:
+    for seed in args.seeds:
         rows = trial_values(scenario, seed, args.trials)
         for t, acc, cpod, own, more in rows:
             value = ("no IOV to ask" if own is None

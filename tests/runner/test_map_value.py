@@ -1,6 +1,7 @@
 """``python -m cpod_common.runner.map_value``: the map's value at every decision of a trial, searched beside the
 trial (which decides as it would without it); bad flags get an error that names them."""
 
+import argparse
 import dataclasses
 
 import pytest
@@ -15,19 +16,24 @@ def test_seed_ranges_and_their_errors():
     assert list(map_value.seed_range("3")) == [3]
     assert list(map_value.seed_range("0-2")) == [0, 1, 2]
     for bad in ("x", "5-2", "1-y"):
-        with pytest.raises(ValueError, match="--seeds"):
+        with pytest.raises(argparse.ArgumentTypeError, match=repr(bad)):
             map_value.seed_range(bad)
 
 
-def test_bad_flags_are_named(capsys):
-    assert map_value.main(["--seeds", "two"]) == 2
-    assert "--seeds" in capsys.readouterr().err
-    assert map_value.main(["--trials", "0"]) == 2
-    assert "--trials" in capsys.readouterr().err
-    assert map_value.main(["--occlusion", "psychic"]) == 2
-    assert "psychic" in capsys.readouterr().err
-    assert map_value.main(["--scenario", "/nonexistent/road.toml"]) == 2
-    assert "road.toml" in capsys.readouterr().err
+def exit_code(argv) -> int:
+    with pytest.raises(SystemExit) as e:
+        raise SystemExit(map_value.main(argv))
+    return e.value.code
+
+
+def test_bad_flags_are_named_in_one_line(capsys):
+    for argv, named in ((["--seeds", "two"], "--seeds"), (["--seeds", "5-2"], "--seeds"),
+                        (["--trials", "0"], "--trials"), (["--trials", "many"], "--trials"),
+                        (["--occlusion", "psychic"], "psychic"),
+                        (["--scenario", "/nonexistent/road.toml"], "road.toml")):
+        assert exit_code(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "map_value: error:" in err and named in err, err
 
 
 def test_the_value_is_searched_beside_the_trial_which_decides_as_without_it():
