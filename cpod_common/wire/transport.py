@@ -549,14 +549,21 @@ def stay_while(alive: Callable[[], bool], inbox: Inbox, handle: Callable, stoppi
         stopping.wait(then_s)
 
 
-def world_lost(inbox: Inbox, handle: Callable, back_or_done: Callable[[], bool], stopping: threading.Event,
-               grace_s: float = WORLD_GONE_GRACE_S) -> bool:
-    """The world's token went away mid-run: handle events for up to ``grace_s``, in case its done Tick is still
-    on the way or its token comes back (``back_or_done()``). True when neither came and no stop signal did: the
-    run is lost, and the caller exits ``EXIT_WORLD_LOST`` rather than waiting forever for a tick."""
-    if inbox.pump_until(back_or_done, time.monotonic() + grace_s, handle, stopping):
-        return False
-    return not stopping.is_set()
+def world_gone(prog: str, who: str, started: bool, tick: int, inbox: Inbox, handle: Callable,
+               back_or_done: Callable[[], bool], stopping: threading.Event) -> int | None:
+    """What a vehicle or the bridge does once the world's token has gone. Before the run started: exit
+    ``EXIT_STARTUP``. Mid-run (at ``tick``): it handles events for ``WORLD_GONE_GRACE_S``, in case the done Tick
+    is still on the way or the token comes back (``back_or_done()``), and returns None when one came or a stop
+    signal did (the caller goes on); else exit ``EXIT_WORLD_LOST``, rather than waiting for a tick forever. The
+    code it returns is said first in one line, ``prog: error: who...`` (``who``: "" or "<id>: ")."""
+    if not started:
+        print(f"{prog}: error: {who}the world went away before the run started", file=sys.stderr, flush=True)
+        return EXIT_STARTUP
+    if inbox.pump_until(back_or_done, time.monotonic() + WORLD_GONE_GRACE_S, handle, stopping) or stopping.is_set():
+        return None
+    print(f"{prog}: error: {who}the world went away at tick {tick}, before the end of the run (no done Tick within "
+          f"{WORLD_GONE_GRACE_S:g} s)", file=sys.stderr, flush=True)
+    return EXIT_WORLD_LOST
 
 
 def install_stop_signals(inbox: Inbox) -> threading.Event:

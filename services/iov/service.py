@@ -45,11 +45,10 @@ from cpod_common.wire.messages import (LinkRequest, LinkStats, MessageError, RxS
 from cpod_common.wire.rejections import Rejections
 from cpod_common.wire.roster import Member
 from cpod_common.runner.service_agents import AgentUnavailable, make_agent
-from cpod_common.wire.transport import (BRIDGE_ID, EXIT_STARTUP, EXIT_WORLD_LOST, WORLD_GONE_GRACE_S, Inbox,
-                                        ServiceParser, Startup, add_after_world_arg, add_clock_args,
+from cpod_common.wire.transport import (BRIDGE_ID, Inbox, ServiceParser, Startup, add_after_world_arg, add_clock_args,
                                         add_transport_args, await_token, close_session, declare_publisher,
                                         install_stop_signals, is_put, log, monotonic, open_session, parse_or_exit,
-                                        payload, stay_while, world_lost, writable_out_dir)
+                                        payload, stay_while, world_gone, writable_out_dir)
 
 SERVICE = "iov"
 KEY_KINDS = {"frame": "sensors", "tick": "tick", "stats": "stats", "uplink": "uplink", "map": "rx", "raw": "raw",
@@ -338,17 +337,12 @@ class VehicleNode:
             if self.done_tick is not None:
                 return 0
             world_seen |= self.world_alive
-            if world_seen and not self.world_alive and self.world_tick < 0:
-                print(f"cpod-{self.service}: error: {self.vid}: the world went away before the run started",
-                      file=sys.stderr, flush=True)
-                return EXIT_STARTUP
-            if world_seen and not self.world_alive:  # mid-run: its done Tick may still be on the way
-                if world_lost(self.inbox, self.handle, lambda: self.world_alive or self.done_tick is not None,
-                              self.stopping):
-                    print(f"cpod-{self.service}: error: {self.vid}: the world went away at tick {self.world_tick}, "
-                          f"before the end of the run (no done Tick within {WORLD_GONE_GRACE_S:g} s)",
-                          file=sys.stderr, flush=True)
-                    return EXIT_WORLD_LOST
+            if world_seen and not self.world_alive:
+                code = world_gone(f"cpod-{self.service}", f"{self.vid}: ", self.world_tick >= 0, self.world_tick,
+                                  self.inbox, self.handle, lambda: self.world_alive or self.done_tick is not None,
+                                  self.stopping)
+                if code is not None:
+                    return code
                 continue  # its done Tick came (perhaps after a frame), its token is back, or a stop signal
             ev = self.inbox.get(None)
             self.handle(ev)

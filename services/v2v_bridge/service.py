@@ -48,11 +48,10 @@ from cpod_common.wire.roster import Member
 from cpod_common.runner.run_manifest import agree_with_world, manifest_of
 from cpod_common.runner.recording import (add_recording_args, close_recording, log_event, log_link_bytes, open_recording,
                                    recording_options, set_time)
-from cpod_common.wire.transport import (BRIDGE_ID, EXIT_STARTUP, EXIT_WORLD_LOST, WAIT_REPORT_S, WORLD_GONE_GRACE_S,
-                                        Inbox, ServiceParser, Startup, add_after_world_arg, add_clock_args,
-                                        add_transport_args, close_session, declare_publisher, install_stop_signals,
-                                        is_put, log, missing_text, monotonic, open_session, parse_or_exit, payload,
-                                        stay_while, world_lost, writable_out_dir)
+from cpod_common.wire.transport import (BRIDGE_ID, WAIT_REPORT_S, Inbox, ServiceParser, Startup, add_after_world_arg,
+                                        add_clock_args, add_transport_args, close_session, declare_publisher,
+                                        install_stop_signals, is_put, log, missing_text, monotonic, open_session,
+                                        parse_or_exit, payload, stay_while, world_gone, writable_out_dir)
 
 SERVICE = "v2v_bridge"
 BRIDGE_REPORT = "v2v_bridge.json"  # what the bridge rejected, for the world's results.json
@@ -352,17 +351,13 @@ class Bridge:
             if ev is not None:
                 self.handle(ev)
             world_seen |= self.world_alive
-            if self.settled >= 0 and world_seen and not self.world_alive and world_lost(
-                    self.inbox, self.handle, lambda: self.world_alive or self.done_tick is not None, self.stopping):
-                print(f"cpod-v2v-bridge: error: the world went away at tick {self.world_tick}, before the end of the "
-                      f"run (no done Tick within {WORLD_GONE_GRACE_S:g} s)", file=sys.stderr, flush=True)
-                return EXIT_WORLD_LOST
+            if world_seen and not self.world_alive:
+                code = world_gone("cpod-v2v-bridge", "", self.settled >= 0, self.world_tick, self.inbox, self.handle,
+                                  lambda: self.world_alive or self.done_tick is not None, self.stopping)
+                if code is not None:
+                    return code
             if self.progress():
                 return 0
-            if self.settled < 0 and world_seen and not self.world_alive:
-                print("cpod-v2v-bridge: error: the world went away before the run started", file=sys.stderr,
-                      flush=True)
-                return EXIT_STARTUP
             if self.settled < 0 and monotonic() >= report_at:
                 missing = {("ego" if v == self.scenario.ego.id else "iov", v) for v in set(self.ids) - self.alive}
                 log(SERVICE, f"waiting for {missing_text(missing)} before tick 0")
