@@ -5,7 +5,9 @@ strict: an unknown key, a wrong type or an out-of-range value raises :class:`Sce
 names the file, the field and the problem, and for a typo the key meant. Every key is read through
 :data:`SCHEMA`, its declared type, unit, default, range and meaning; ``docs/scenarios.md`` is generated from
 that table (:mod:`cpod_common.runner.scenario_reference`). ``Scenario.draw(seed)`` gives one :class:`Trial`: the intentions,
-initial positions and speeds of every vehicle, drawn in file order from ``numpy.random.default_rng(seed)``.
+initial positions and speeds of every vehicle, and when its intention switches, drawn in file order from
+``numpy.random.default_rng(seed)``. A road user is a car or a pedestrian (``kind``: the same driver model and
+kinematics on its route, its own footprint); the ``hazard`` among the obstacles is the one a trial asks about.
 """
 
 from __future__ import annotations
@@ -32,6 +34,9 @@ from .roads import Building, Lane, Polyline, RoadNetwork, arc_points
 _PACKAGED = Path(__file__).resolve().parents[1] / "scenario_files"
 SCENARIO_DIR = _PACKAGED if _PACKAGED.is_dir() else Path(__file__).resolve().parents[2] / "scenarios"
 ROLES = ("ego", "iov", "obstacle")
+KINDS = ("car", "pedestrian")  # what a road user is; a pedestrian walks its route on the same driver model
+FOOTPRINT_M = {"car": (4.5, 1.8), "pedestrian": (0.5, 0.5)}  # default (length, width) of each kind [m]
+ETA_SPEED_FLOOR_MPS = 0.5  # a timed start's or switch's reference vehicle counts as moving at least this fast
 ID_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.")
 TYPO_CUTOFF = 0.8  # difflib's similarity above which an unknown key is named as a typo of a known one
 
@@ -275,8 +280,12 @@ class VehicleSpec:
     start: StartSpec
     speed: Distribution  # initial speed [m/s]
     intentions: tuple[float, float, float, float]  # prior probability of each Intention at draw time
-    switch_time: Distribution | None = None  # when the intention changes mid-run [s]
+    switch_time: Distribution | None = None  # when the intention changes mid-run [s]; from switch_after's ETA
     switch_to: Intention | None = None
+    switch_after: str | None = None  # a vehicle drawn earlier: switch_time counts from its ETA at the shared zone
+    switch_duration: Distribution | None = None  # how long switch_to lasts [s]; None: for good
+    kind: str = "car"  # one of KINDS
+    hazard: bool = False  # the road user the trial's question is about (the loader's default: an obstacle)
 
 
 @dataclass(frozen=True)
@@ -321,10 +330,13 @@ class VehicleInit:
     intention: Intention
     switch_time: float | None = None  # [s] from the start
     switch_to: Intention | None = None
+    switch_until: float | None = None  # [s] from the start: back to ``intention`` from then on; None: for good
 
     def intention_at(self, t: float) -> Intention:
-        """The intention in force at simulated time ``t`` [s]."""
-        if self.switch_time is not None and t >= self.switch_time:
+        """The intention in force at simulated time ``t`` [s]: ``switch_to`` from ``switch_time`` until
+        ``switch_until`` (for good when None), else the drawn ``intention``."""
+        if (self.switch_time is not None and t >= self.switch_time
+                and (self.switch_until is None or t < self.switch_until)):
             return self.switch_to
         return self.intention
 
@@ -380,24 +392,38 @@ class Scenario:
                 ref = out[st.ahead_of]
                 s = ref.s + st.gap.draw(rng) + 0.5 * (spec.length + self.vehicle(st.ahead_of).length)
             elif st.arrive_with is not None:
-                ref = out[st.arrive_with]
-                ref_spec = self.vehicle(st.arrive_with)
-                zone = self._zone(ref_spec.route, spec.route)
-                ref_enter, _, _, my_enter, _ = zone.on(ref_spec.route)
-                eta = max(ref_enter - ref.s, 0.0) / max(ref.speed, 0.5) + st.eta_offset.draw(rng)
+                my_enter = self._zone(self.vehicle(st.arrive_with).route, spec.route).on(spec.route)[0]
+                eta = self.eta_at_zone(st.arrive_with, spec.route, out) + st.eta_offset.draw(rng)
                 s = my_enter - speed * max(eta, 0.0)
             else:
                 s = st.s.draw(rng)
+            # the switch's draws come last, and each only when its key is given: a file without them draws
+            # exactly what it drew before they existed
             switch = spec.switch_time.draw(rng) if spec.switch_time is not None else None
+            if switch is not None and spec.switch_after is not None:
+                switch = self.eta_at_zone(spec.switch_after, spec.route, out) + switch
+            until = switch + spec.switch_duration.draw(rng) if spec.switch_duration is not None else None
             out[spec.id] = VehicleInit(spec.id, float(np.clip(s, 0.0, route.length)), speed, intention,
-                                       switch, spec.switch_to if switch is not None else None)
+                                       switch, spec.switch_to if switch is not None else None, until)
         return Trial(seed, out)
 
+    def eta_at_zone(self, ref_id: str, route: str, drawn: dict[str, VehicleInit]) -> float:
+        """When [s] vehicle ``ref_id``, at its ``drawn`` start and speed, reaches (its front at the entry of) the
+        conflict zone its route shares with ``route``; never negative (already in or past it: 0)."""
+        ref, ref_route = drawn[ref_id], self.vehicle(ref_id).route
+        enter = self._zone(ref_route, route).on(ref_route)[0]
+        return max(enter - ref.s, 0.0) / max(ref.speed, ETA_SPEED_FLOOR_MPS)
+
     def _zone(self, route_a: str, route_b: str):
-        for z in self.network.conflicts:
-            if {z.route_a, z.route_b} == {route_a, route_b}:
-                return z
-        raise ScenarioError(f"{self.path}: routes {route_a!r} and {route_b!r} share no conflict zone")
+        zone = shared_zone(self.network, route_a, route_b)
+        if zone is None:
+            raise ScenarioError(f"{self.path}: routes {route_a!r} and {route_b!r} share no conflict zone")
+        return zone
+
+
+def shared_zone(network: RoadNetwork, route_a: str, route_b: str):
+    """The first conflict zone two routes share, or None."""
+    return next((z for z in network.conflicts if {z.route_a, z.route_b} == {route_a, route_b}), None)
 
 
 _SIM, _SENSOR, _LINK = SimSpec(), SensorConfig(), LinkSpec()
@@ -509,9 +535,20 @@ SCHEMA: dict[str, TableSpec] = {spec.path: spec for spec in (
         Field("role", CHOICE, "ego (plans), iov (the leader whose map the ego may buy) or obstacle", required=True,
               choices=ROLES),
         Field("route", STRING, "the id of the route it drives", required=True),
+        Field("kind", CHOICE, "what road user it is: a car, or a pedestrian (an obstacle only), who walks its route "
+                              "(a lane across the road, a crosswalk, with the walking speed as its speed limit) on "
+                              "the same driver model", default="car", choices=KINDS),
+        Field("hazard", BOOL, "it is the road user the trial's question is about: the situation audit and the hazard "
+                              "metrics follow it; only an obstacle can be one (scenery, such as a parked van that "
+                              "hides a pedestrian, is an obstacle with hazard = false)",
+              default_text="true for role obstacle, false otherwise"),
         Field("connected", BOOL, "it has V2V: it signs and sends its sensing map when someone listens", default=False),
-        Field("length_m", NUMBER, "its length", "m", 4.5, lo=0.5, hi=30.0),
-        Field("width_m", NUMBER, "its width", "m", 1.8, lo=0.5, hi=5.0),
+        Field("length_m", NUMBER, "its length (its footprint: what it hides, what it collides with)", "m", lo=0.5,
+              hi=30.0, default_text=f"`{FOOTPRINT_M['car'][0]:g}` for a car, `{FOOTPRINT_M['pedestrian'][0]:g}` "
+                                    f"for a pedestrian"),
+        Field("width_m", NUMBER, "its width", "m", lo=0.5, hi=5.0,
+              default_text=f"`{FOOTPRINT_M['car'][1]:g}` for a car, `{FOOTPRINT_M['pedestrian'][1]:g}` for a "
+                           f"pedestrian"),
         Field("start", TABLE, "where it starts: one of s_m, ahead_of (with gap_m) or arrive_with (with eta_offset_s)",
               required=True, table="vehicles[].start"),
         Field("speed_mps", DIST, "its starting speed, drawn once per trial. From then on its driver sets the speed: "
@@ -522,8 +559,8 @@ SCHEMA: dict[str, TableSpec] = {spec.path: spec for spec in (
               "m/s", required=True, lo=0.0, hi=70.0, table=_DIST),
         Field("intention", TABLE, "the prior of its intention at draw time (default: always NORMAL)",
               table="vehicles[].intention"),
-        Field("switch", TABLE, "an intention change mid-run (the single lane's front vehicle stops)",
-              table="vehicles[].switch"),
+        Field("switch", TABLE, "an intention change mid-run (the single lane's front vehicle stops), for good or "
+                               "for a while", table="vehicles[].switch"),
     )),
     TableSpec("vehicles[].start", "Where a vehicle starts along its route: give exactly one of s_m, ahead_of or "
                                   "arrive_with.", (
@@ -536,9 +573,17 @@ SCHEMA: dict[str, TableSpec] = {spec.path: spec for spec in (
     )),
     TableSpec("vehicles[].intention", "Relative weights of the four intentions (paper Table I); they are normalised.",
               tuple(Field(i.name, NUMBER, f"the weight of {i.name}", "", 0.0, lo=0.0, hi=1e9) for i in Intention)),
-    TableSpec("vehicles[].switch", "The intention changes once, mid-run.", (
-        Field("at_s", DIST, "when, from the start", "s", required=True, lo=0.0, hi=3600.0, table=_DIST),
+    TableSpec("vehicles[].switch", "The intention changes once, mid-run: for good, or for duration_s and then back "
+                                   "to the drawn one. duration_s takes its draw only when given, after all the "
+                                   "vehicle's other draws, so that adding it changes no other draw; after takes none.", (
+        Field("at_s", DIST, "when: from the start, or with after from that vehicle's arrival", "s", required=True,
+              lo=0.0, hi=3600.0, table=_DIST),
         Field("to", CHOICE, "the new intention", required=True, choices=tuple(i.name for i in Intention)),
+        Field("after", STRING, "at_s counts from when this vehicle (listed earlier), at its drawn start and speed, "
+                               "reaches the conflict zone it shares with this one's route (its ETA as arrive_with "
+                               "reckons it)", default_text="from the start"),
+        Field("duration_s", DIST, "how long the new intention lasts; then the drawn intention again", "s", lo=0.0,
+              hi=3600.0, table=_DIST, default_text="for good"),
     )),
     TableSpec(_DIST, "A number is a fixed value; a table `{uniform = [low, high]}` draws uniformly per trial. "
                      "Either takes one draw of the trial's stream, so fixing a value changes no other draw.", (
@@ -710,27 +755,32 @@ def from_data(raw: dict, path: Path) -> Scenario:
         route = t.str_("route")
         if route not in routes:
             t.fail(f"unknown route {route!r}", "route")
-        start = _start(t.table("start"), [v.id for v in vehicles])
+        kind = t.str_("kind")
+        if kind != "car" and role != "obstacle":
+            t.fail(f"a {kind} can only be an obstacle, not role {role!r}", "kind")
+        hazard = t.bool_("hazard")
+        if hazard is None:
+            hazard = role == "obstacle"
+        elif hazard and role != "obstacle":
+            t.fail(f"only an obstacle can be the hazard, not role {role!r}", "hazard")
+        earlier = {v.id: v.route for v in vehicles}
+        start = _start(t.table("start"), list(earlier))
+        if start.arrive_with is not None and shared_zone(network, earlier[start.arrive_with], route) is None:
+            t.fail(f"{start.arrive_with!r} drives a route that shares no conflict zone with route {route!r}",
+                   "start.arrive_with")
         intentions = _intentions(t)
-        switch_time, switch_to = None, None
-        if (sw := t.table("switch")) is not None:
-            switch_time = sw.dist("at_s")
-            switch_to = Intention[sw.str_("to")]
-            sw.done()
+        switch = _switch(t.table("switch"), route, earlier, network)
+        length, width = FOOTPRINT_M[kind]
         vehicles.append(VehicleSpec(
-            vid, role, route, t.bool_("connected"), t.num("length_m"), t.num("width_m"),
-            start, t.dist("speed_mps"), intentions, switch_time, switch_to))
+            vid, role, route, t.bool_("connected"), t.num("length_m", length), t.num("width_m", width),
+            start, t.dist("speed_mps"), intentions, *switch, kind=kind, hazard=hazard))
         t.done()
     _unique(top, "vehicles", [v.id for v in vehicles])
     if [v.role for v in vehicles].count("ego") != 1:
         top.fail("exactly one vehicle must have role = \"ego\"", "vehicles")
     top.done()
-    scenario = Scenario(name, path, description, sim, sensor, link, network, tuple(vehicles), driver, planner,
-                        tuple(traffic))
-    for v in vehicles:  # zones needed by timed starts must exist
-        if v.start.arrive_with is not None:
-            scenario._zone(scenario.vehicle(v.start.arrive_with).route, v.route)
-    return scenario
+    return Scenario(name, path, description, sim, sensor, link, network, tuple(vehicles), driver, planner,
+                    tuple(traffic))
 
 
 def _intentions(t: _Table) -> tuple[float, float, float, float]:
@@ -761,6 +811,21 @@ def _start(t: _Table, earlier: list[str]) -> StartSpec:
     if arrive_with is not None and spec.eta_offset is None:
         t.fail("missing required key 'eta_offset_s' for arrive_with")
     return spec
+
+
+def _switch(sw: _Table | None, route: str, earlier: dict[str, str], network: RoadNetwork) -> tuple:
+    """A vehicle's optional ``switch`` table: (switch_time, switch_to, switch_after, switch_duration) of
+    :class:`VehicleSpec`; ``earlier`` maps each vehicle listed before it to its route."""
+    if sw is None:
+        return None, None, None, None
+    at, to, after, duration = sw.dist("at_s"), Intention[sw.str_("to")], sw.str_("after"), sw.dist("duration_s")
+    sw.done()
+    if after is not None:
+        if after not in earlier:
+            sw.fail(f"{after!r} is not a vehicle listed earlier in the file", "after")
+        if shared_zone(network, earlier[after], route) is None:
+            sw.fail(f"{after!r} drives a route that shares no conflict zone with route {route!r}", "after")
+    return at, to, after, duration
 
 
 def _whole_ticks(t: _Table, key: str, period: float, dt: float) -> None:

@@ -1,3 +1,8 @@
+import copy
+import dataclasses
+import hashlib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -5,7 +10,10 @@ from cpod_common.planning.planner_config import load_scenario
 from cpod_common.world import scenarios
 from cpod_common.world.scenarios import ScenarioError
 
+ROOT = Path(__file__).resolve().parents[2]
 GOOD = scenarios.resolve("t_junction").read_text()
+IOV = 'role = "iov"'  # a line of the IOV's entry in GOOD, after which a test adds a key of that vehicle
+HIDDEN = 'role = "obstacle"'  # likewise for the main-road vehicle, an obstacle
 
 
 def load_text(tmp_path, text, name="broken.toml"):
@@ -40,6 +48,25 @@ def test_both_shipped_scenarios_load_and_are_listed():
         ('id = "ego"', 'id = "e/go"', "vehicles[0].id", "is not an id"),
         ("[v2v]", "[planner.belief]\ntau = 1.0\n\n[v2v]", "planner.belief", "unknown key 'tau'"),
         ("[v2v]", "[planner]\nmax_trials = \"many\"\n\n[v2v]", "planner.max_trials", "expected a number"),
+        # road users other than cars, the hazard flag, and the switch's timing
+        (HIDDEN, HIDDEN + '\nkind = "bicycle"', "vehicles[2].kind", "'bicycle' is not one of car, pedestrian"),
+        (IOV, IOV + '\nkind = "pedestrian"', "vehicles[1].kind", "a pedestrian can only be an obstacle, not role 'iov'"),
+        (IOV, IOV + "\nhazard = true", "vehicles[1].hazard", "only an obstacle can be the hazard, not role 'iov'"),
+        (HIDDEN, HIDDEN + '\nhazard = "yes"', "vehicles[2].hazard", "expected true or false"),
+        (HIDDEN, HIDDEN + '\nswitch = { at_s = 1.0, to = "STOPPING", after = "nobody" }', "vehicles[2].switch.after",
+         "'nobody' is not a vehicle listed earlier"),
+        (IOV, IOV + '\nswitch = { at_s = 1.0, to = "STOPPING", after = "hidden" }', "vehicles[1].switch.after",
+         "'hidden' is not a vehicle listed earlier"),
+        (IOV, IOV + '\nswitch = { at_s = 1.0, to = "STOPPING", after = "ego" }', "vehicles[1].switch.after",
+         "'ego' drives a route that shares no conflict zone with route 'minor_to_east'"),
+        (HIDDEN, HIDDEN + '\nswitch = { at_s = 1.0, to = "STOPPING", duration_s = -2.0 }', "vehicles[2].switch.duration_s",
+         "-2.0 is out of range [0.0, 3600.0]"),
+        (HIDDEN, HIDDEN + '\nswitch = { at_s = 1.0, to = "STOPPING", duration_s = { uniform = [-1.0, 2.0] } }',
+         "vehicles[2].switch.duration_s.uniform", "-1.0 is out of range"),
+        (HIDDEN, HIDDEN + '\nswitch = { at_s = 1.0, to = "STOPPING", duraton_s = 2.0 }', "vehicles[2].switch",
+         "unknown key 'duraton_s'; did you mean 'duration_s'?"),
+        ('start = { ahead_of = "ego", gap_m = { uniform = [8.0, 15.0] } }', 'start = { arrive_with = "ego", eta_offset_s = 1.0 }',
+         "vehicles[1].start.arrive_with", "'ego' drives a route that shares no conflict zone with route 'minor_to_east'"),
     ],
 )
 def test_a_broken_file_names_the_file_the_field_and_the_problem(tmp_path, old, new, field, problem):
@@ -111,3 +138,119 @@ def test_from_data_is_load_of_the_same_toml(t_junction):
     path = scenarios.resolve("t_junction")
     again = scenarios.from_data(scenarios.read_toml(path), path)
     assert again.draw(3) == t_junction.draw(3) and again.link == t_junction.link and again.name == t_junction.name
+
+
+# What every scenario shipped (and every test scenario) drew for seeds 0-20 before kind, hazard and the switch's
+# after and duration_s existed, captured at 6d35a40 with python -m tests.world.test_scenarios: keys that a file
+# does not give take no draw, so those files draw exactly what they drew before.
+DRAW_DIGESTS = {
+    "single_lane": "79800a468b529d4149d47fb05345500740db544d36fa7d005762be0ff5037707",
+    "t_junction": "ead34d3a172a8fe2ad79c7d6b45d3612b15ee8cebb97cf4838c94e413998ac52",
+    "t_junction_lossy": "ead34d3a172a8fe2ad79c7d6b45d3612b15ee8cebb97cf4838c94e413998ac52",
+    "tests/data/blind_crossing.toml": "3d479e608b80cd8e1b64ac89050659f8e191ed3009bdcba894eed1fb1cbb8830",
+    "tests/data/junction_with_limits.toml": "b163076ff649864aca95a1fb88f568af849c85332eda31ce30fce26064ea8d6a",
+}
+DRAW_SEEDS = range(21)
+
+
+def draws_digest(scenario) -> str:
+    """A sha256 of every vehicle's drawn start, speed, intention and switch (exact reprs) for DRAW_SEEDS."""
+    h = hashlib.sha256()
+    for seed in DRAW_SEEDS:
+        for v in scenario.draw(seed).vehicles.values():
+            h.update(repr((seed, v.id, v.s, v.speed, v.intention.name, v.switch_time,
+                           None if v.switch_to is None else v.switch_to.name)).encode())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("name", sorted(DRAW_DIGESTS))
+def test_the_shipped_scenarios_draw_what_they_drew_before(name):
+    sc = scenarios.load(ROOT / name if name.endswith(".toml") else name)
+    assert draws_digest(sc) == DRAW_DIGESTS[name]
+    assert all(v.kind == "car" and v.hazard == (v.role == "obstacle") for v in sc.vehicles)
+    assert all(v.switch_until is None for seed in DRAW_SEEDS for v in sc.draw(seed).vehicles.values())
+
+
+def test_every_shipped_scenario_has_its_draws_locked():
+    assert set(scenarios.available()) <= set(DRAW_DIGESTS)
+
+
+def test_a_pedestrian_has_its_own_footprint_and_explicit_sizes_win(crosswalk):
+    sc = crosswalk()
+    ped, van, ego = sc.vehicle("ped"), sc.vehicle("van"), sc.vehicle("ego")
+    assert (ped.kind, ped.length, ped.width) == ("pedestrian", 0.5, 0.5)
+    assert (van.kind, van.length, van.width) == ("car", 4.5, 1.8)
+    bigger = crosswalk({'kind = "pedestrian"': 'kind = "pedestrian"\nlength_m = 0.8\nwidth_m = 0.6'})
+    assert (bigger.vehicle("ped").length, bigger.vehicle("ped").width) == (0.8, 0.6)
+
+
+def test_the_hazard_is_an_obstacle_unless_the_file_says_it_is_scenery(crosswalk):
+    sc = crosswalk()
+    assert {v.id: v.hazard for v in sc.vehicles} == {"ego": False, "van": False, "ped": True}
+    both = crosswalk({"hazard = false\n": ""})
+    assert both.vehicle("van").hazard and both.vehicle("ped").hazard
+    assert not crosswalk({'role = "ego"': 'role = "ego"\nhazard = false'}).vehicle("ego").hazard
+
+
+def _with_switch(raw: dict, vid: str, switch: dict, tmp_path):
+    raw = copy.deepcopy(raw)
+    next(v for v in raw["vehicles"] if v["id"] == vid)["switch"] = switch
+    return scenarios.from_data(raw, tmp_path / "switched.toml")
+
+
+def test_a_switch_after_a_vehicle_counts_from_its_eta_as_arrive_with_does(t_junction, tmp_path):
+    raw = scenarios.read_toml(scenarios.resolve("t_junction"))
+    timed = _with_switch(raw, "hidden", {"at_s": 0.5, "to": "STOPPING", "after": "iov"}, tmp_path)
+    assert timed.vehicle("hidden").switch_after == "iov"
+    (zone,) = [z for z in t_junction.network.conflicts if {z.route_a, z.route_b} == {"minor_to_east", "main_east"}]
+    iov_enter, hidden_enter = zone.on("minor_to_east")[0], zone.on("main_east")[0]
+    offsets = []
+    for seed in DRAW_SEEDS:
+        before, after = t_junction.draw(seed).vehicles, timed.draw(seed).vehicles
+        iov, hidden = after["iov"], after["hidden"]
+        eta = max(iov_enter - iov.s, 0.0) / max(iov.speed, 0.5)
+        assert hidden.switch_time == eta + 0.5 and hidden.switch_to.name == "STOPPING" and hidden.switch_until is None
+        assert {k: dataclasses.replace(v, switch_time=None, switch_to=None) for k, v in after.items()} == before
+        # the hidden vehicle's start is timed to arrive 2-3.5 s after the same ETA
+        offsets.append((hidden_enter - hidden.s) / hidden.speed - eta)
+    assert 2.0 - 1e-9 <= min(offsets) and max(offsets) <= 3.5 + 1e-9 and np.std(offsets) > 0.2
+
+
+def test_a_switch_for_a_while_returns_to_the_drawn_intention_with_one_more_draw_at_the_end(single_lane, tmp_path):
+    raw = scenarios.read_toml(scenarios.resolve("single_lane"))
+    front_switch = raw["vehicles"][2]["switch"]
+    temporary = _with_switch(raw, "front", {**front_switch, "duration_s": {"uniform": [2.0, 4.0]}}, tmp_path)
+    durations = []
+    for seed in DRAW_SEEDS:
+        before, after = single_lane.draw(seed).vehicles, temporary.draw(seed).vehicles
+        front = after["front"]
+        assert dataclasses.replace(front, switch_until=None) == before["front"]  # the same draws, one more after
+        assert {k: v for k, v in after.items() if k != "front"} == {k: v for k, v in before.items() if k != "front"}
+        durations.append(front.switch_until - front.switch_time)
+        assert front.intention_at(front.switch_time - 0.01).name == "NORMAL"
+        assert front.intention_at(front.switch_time).name == "STOPPING"
+        assert front.intention_at(front.switch_until - 0.01).name == "STOPPING"
+        assert front.intention_at(front.switch_until).name == "NORMAL"
+        assert before["front"].intention_at(front.switch_until + 100.0).name == "STOPPING"  # without it: for good
+    assert 2.0 <= min(durations) and max(durations) <= 4.0 and np.std(durations) > 0.3
+
+
+def test_a_switch_after_and_for_a_while_times_a_pedestrian_stepping_out(crosswalk):
+    # the pedestrian waits at the kerb and steps out 0.3-1.0 s after the ego reaches the crossing, for 3 s
+    sc = crosswalk({'kind = "pedestrian"': 'kind = "pedestrian"\nintention = { STOPPING = 1.0 }\n'
+                                           'switch = { at_s = { uniform = [0.3, 1.0] }, to = "NORMAL", after = "ego", '
+                                           'duration_s = 3.0 }',
+                    "speed_mps = 0.0\nintention = { STOPPING = 1.0 }\n\n[[vehicles]]\nid = \"van\"":
+                        "speed_mps = 8.0\n\n[[vehicles]]\nid = \"van\""})
+    enter = sc.network.conflicts_on("road")[0].on("road")[0]
+    for seed in range(5):
+        ped = sc.draw(seed).vehicles["ped"]
+        eta = enter / 8.0  # the ego starts at s = 0 at 8 m/s
+        assert 0.3 <= ped.switch_time - eta <= 1.0 and ped.switch_until == ped.switch_time + 3.0
+        assert [ped.intention_at(t).name for t in (eta, ped.switch_time, ped.switch_until)] == [
+            "STOPPING", "NORMAL", "STOPPING"]
+
+
+if __name__ == "__main__":  # print DRAW_DIGESTS, to capture them again (only on purpose)
+    for n in sorted(DRAW_DIGESTS):
+        print(f'    "{n}": "{draws_digest(scenarios.load(ROOT / n if n.endswith(".toml") else n))}",')
