@@ -1,12 +1,17 @@
-"""The driver model in the in-process world: giving way at the T-junction and stopping behind a stopped car."""
+"""The driver model in the in-process world: giving way at the T-junction, stopping behind a stopped car, stopping
+for a while and driving on, and a pedestrian walking a crosswalk."""
 
 import dataclasses
 
+import numpy as np
 import pytest
 
+from cpod_common.world import scenarios
 from cpod_common.world.intention import Intention
 from cpod_common.world.scenarios import Trial
+from cpod_common.world.truth import World
 from cpod_common.runner.simulation import Simulation
+from cpod_common.runner.vehicle_agent import DriverAgent
 
 
 def run_with(scenario, seed, **intentions):
@@ -61,3 +66,55 @@ def test_normal_follower_stops_behind_a_stopping_front_vehicle(single_lane):
     assert last["front"][2] < 0.05 and last["iov"][2] < 0.05 and last["ego"][2] < 0.05  # all stopped
     assert sim.world.clearance("iov", "front") > 0.5
     assert sim.world.clearance("ego", "iov") > 0.5
+
+
+def drive(scenario, seconds: float, on_tick=None):
+    """Every vehicle of ``scenario`` (its seed-0 trial) a DriverAgent in the World, for ``seconds``."""
+    trial = scenario.draw(0)
+    world = World(scenario, trial)
+    agents = {vid: DriverAgent(vid, scenario, trial.vehicles[vid]) for vid in world.ids}
+    for _ in range(round(seconds / scenario.sim.dt)):
+        frames = world.sensor_frames()
+        world.step({vid: a.act(frames[vid]) for vid, a in agents.items()})
+        if on_tick is not None:
+            on_tick(world)
+    return world
+
+
+def test_a_pedestrian_walks_its_crosswalk_at_the_lane_speed(crosswalk):
+    sc = crosswalk()  # the pedestrian stands at the crosswalk's southern end, NORMAL: it walks at 1.4 m/s
+    track = []  # (t, s, lateral offset, speed) of the pedestrian per tick
+    walk = sc.network.routes["walk"]
+
+    def record(world):
+        st = world.states["ped"]
+        track.append((world.t, world.s["ped"], walk.project((st.x, st.y))[1], st.speed))
+
+    world = drive(sc, 11.0, record)
+    t, s, lateral, speed = map(np.array, zip(*track))
+    cruising = t >= 6.0
+    assert abs(speed[cruising].mean() - 1.4) < 0.02 and np.abs(speed[cruising] - 1.4).max() < 0.06
+    ds_dt = (s[-1] - s[cruising][0]) / (t[-1] - t[cruising][0])
+    assert abs(ds_dt - 1.4) < 0.02  # along its lane, at its lane's speed
+    assert np.abs(lateral).max() < 0.05  # pure pursuit keeps it on the crosswalk at a walking pace
+    assert 11.5 < s[-1] < 14.0 and world.collisions == []
+    assert world.states["ego"].speed == 0.0 and world.s["van"] == 15.0  # the others stood still
+
+
+def test_a_vehicle_that_stops_for_a_while_drives_on(single_lane, tmp_path):
+    # STOPPING for 10 s from 2 s: the front vehicle brakes from about 10 m/s (to below 0.1 m/s by 7 s after the
+    # switch, the driver's speed tracking), stands, and from 12 s drives on at its drawn NORMAL
+    raw = scenarios.read_toml(scenarios.resolve("single_lane"))
+    raw["vehicles"][2]["switch"] = {"at_s": 2.0, "to": "STOPPING", "duration_s": 10.0}
+    sc = scenarios.from_data(raw, tmp_path / "stop_and_go.toml")
+    speed, told = {}, {}
+
+    def record(world):
+        speed[round(world.t, 1)] = world.states["front"].speed
+        told[round(world.t, 1)] = next(v.intention for v in world.truth().vehicles if v.id == "front")
+
+    world = drive(sc, 18.0, record)
+    assert told[1.9] == "NORMAL" and told[2.0] == told[11.9] == "STOPPING" and told[12.0] == "NORMAL"
+    assert max(speed[t] for t in speed if 10.0 <= t <= 12.0) < 0.05  # it stood
+    assert speed[18.0] > 6.0 and speed[18.0] > speed[15.0] > speed[13.0] > 0.5  # and drives on
+    assert world.collisions == []

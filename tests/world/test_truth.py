@@ -1,9 +1,12 @@
-"""The world's sensing at the T-junction, and cooperative perception's map merging on it."""
+"""The world's sensing at the T-junction, and cooperative perception's map merging on it; a pedestrian in the world:
+sensed, hidden by a parked van, and colliding by its own footprint."""
 
 import numpy as np
 import pytest
 
+from cpod_common.wire.messages import Control
 from cpod_common.world.geometry import Pose2, otimes
+from cpod_common.world.kinematics import CarState
 from cpod_common.world.perception import merge_maps
 from cpod_common.runner.simulation import Simulation
 from cpod_common.world.truth import World
@@ -63,3 +66,29 @@ def test_runs_end_at_the_goal_without_collision(t_junction, single_lane):
     assert r.collisions == [] and np.isfinite(r.metrics["time_to_goal_s"])
     r = Simulation(single_lane, 0).run()
     assert r.collisions == [] and r.metrics["moc_m"] > 0.5
+
+
+def test_the_world_senses_a_pedestrian_unless_a_parked_van_stands_in_the_way(crosswalk):
+    # the van, parked at x = 15 on the parking lane, stands on the ego's line of sight to the pedestrian at
+    # (30, -8): every one of the pedestrian's sample points (its centre and its two silhouette corners) is behind it
+    frames = World(crosswalk(), crosswalk().draw(0)).sensor_frames()
+    assert {o.id for o in frames["ego"].map.objects} == {"van"}
+    assert "ped" in {o.id for o in frames["van"].map.objects}  # in range, and the van itself has a clear view
+    for moved in ({"start = { s_m = 15.0 }": "start = { s_m = 60.0 }"},  # the van parked elsewhere
+                  {'route = "walk"\nstart = { s_m = 0.0 }': 'route = "walk"\nstart = { s_m = 6.0 }'}):  # it walked on
+        sc = crosswalk(moved)
+        seen = {o.id: o for o in World(sc, sc.draw(0)).sensor_frames()["ego"].map.objects}
+        assert "ped" in seen, moved
+        assert (seen["ped"].length, seen["ped"].width) == (0.5, 0.5)  # its own footprint, as sensed
+
+
+def test_a_pedestrian_collides_by_its_own_footprint(crosswalk):
+    sc = crosswalk()
+    world = World(sc, sc.draw(0))
+    i = world.ids.index("ped")
+    assert (world.fleet().length[i], world.fleet().width[i]) == (0.5, 0.5)
+    ped = world.states["ped"]  # standing at (30, -8)
+    for offset_m in (1.2, 1.0):  # touching below a car's half width 0.9 m plus the pedestrian's 0.25 m: 1.15 m
+        world.states["van"] = CarState(ped.x, ped.y + offset_m, 0.0, 0.0)  # the van broadside to it, standing
+        world.step({vid: Control(vid, world.tick, 0.0, 0.0) for vid in world.ids})
+    assert world.collisions == [(2, "van", "ped")]  # at 1.0 m, not at 1.2 m (a car's 1.8 m width would touch)
