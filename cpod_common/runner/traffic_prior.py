@@ -324,7 +324,12 @@ def traffic_prior(scenario, seeds, reach_m: float | None = None, pseudo_count: f
 
 # ------------------------------------------------------------------------------------------- the command
 def _weights_text(w) -> str:
-    return ", ".join(f"{Intention(i).name} = {float(x):.3f}" for i, x in enumerate(w))
+    """``NAME = w, ...`` to 3 significant digits, so that a small weight does not print as 0."""
+    return ", ".join(f"{Intention(i).name} = {float(x):.3g}" for i, x in enumerate(w))
+
+
+def _per_intention(values, digits: str) -> str:
+    return ", ".join(f"{Intention(i).name} {v:{digits}}" for i, v in enumerate(values))
 
 
 def render(scenario, prior: TrafficPrior, command: str, seeds_text: str, reach_m: float, pseudo_count: float) -> str:
@@ -334,10 +339,9 @@ def render(scenario, prior: TrafficPrior, command: str, seeds_text: str, reach_m
     for fit in prior.lanes:
         ev = fit.evidence
         lines += [f"lane {ev.lane}: density {fit.density_per_km:.2f} /km, weights {{{_weights_text(fit.weights)}}}",
-                  f"  N {ev.n} unseen vehicle-decisions ({', '.join(f'{Intention(i).name} {int(c)}' for i, c in enumerate(ev.counts))}) "
-                  f"over {ev.decisions} decisions; floored {ev.floored}",
-                  f"  field mass in the window, summed over decisions [m]: "
-                  f"{', '.join(f'{Intention(i).name} {m:.0f}' for i, m in enumerate(ev.mass_m))}",
+                  f"  N {ev.n} unseen vehicle-decisions ({_per_intention(ev.counts, 'd')}) over {ev.decisions} "
+                  f"decisions; floored {ev.floored}",
+                  f"  field mass in the window, summed over decisions [m]: {_per_intention(ev.mass_m, '.0f')}",
                   f"  log-likelihood {fit.best:.2f} at the optimum, {fit.at_current:.2f} at the scenario's "
                   f"{fit.current[0]:g} /km {{{_weights_text(fit.current[1])}}}"]
     lines.append(f"switch rate {prior.switch_rate:.4f} a {PlannerConfig.from_table(scenario.planner).model.step_s:g} s "
@@ -348,7 +352,7 @@ def render(scenario, prior: TrafficPrior, command: str, seeds_text: str, reach_m
                   f"density_per_km = {fit.density_per_km:.1f}" if math.isfinite(fit.density_per_km)
                   else "# density_per_km: not identified (vehicles where the window never held field mass)",
                   f"intention = {{ {_weights_text(fit.weights)} }}", ""]
-    lines += ["[planner.model]", f"intention_switch = {prior.switch_rate:.4f}"]
+    lines += ["[planner.model]", f"intention_switch = {prior.switch_rate:.3g}"]
     return "\n".join(lines)
 
 
@@ -376,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         scenario = scenarios.load(args.scenario)
-        parts_reach = PlannerConfig.from_table(scenario.planner).relevance_m if args.reach_m is None else args.reach_m
+        reach_m = PlannerConfig.from_table(scenario.planner).relevance_m if args.reach_m is None else args.reach_m
         if not scenario.traffic:
             raise ValueError(f"scenario {scenario.name!r} has no [[traffic]] lanes")
     except (ValueError, OSError) as e:
@@ -388,8 +392,8 @@ def main(argv: list[str] | None = None) -> int:
         command += f" --reach-m {args.reach_m:g}"
     if args.pseudo_count != PSEUDO_COUNT:
         command += f" --pseudo-count {args.pseudo_count:g}"
-    prior = traffic_prior(scenario, seeds, parts_reach, args.pseudo_count)
-    print(render(scenario, prior, command, seeds_text, parts_reach, args.pseudo_count))
+    prior = traffic_prior(scenario, seeds, reach_m, args.pseudo_count)
+    print(render(scenario, prior, command, seeds_text, reach_m, args.pseudo_count))
     return 0
 
 
