@@ -11,10 +11,11 @@ The particle loops live in :func:`_step_rows` and :func:`_vote_rows`, each calle
 per-particle inlined function with a dozen array arguments paid a reference-count increment and decrement
 per array per call, which cost several times its arithmetic.
 
-Layout (see ``cpod_model``): a particle row is ``[s_ego, v_ego, (s, v, intention, route) × M]``. Joint index 0
+Layout (see ``cpod_model``): a particle row is ``[s_ego, v_ego, (s, v, intention, route, braking) × M]``. Joint index 0
 is the ego, ``1 + j`` is vehicle ``j``. Every vehicle has the ego's length ``L`` (the planner does not know
 the others' sizes). Constants come in a float array ``P`` indexed by the ``P_*`` names below; zones in a
-``(Z, 7)`` array of rows ``(p, q, enter_p, exit_p, enter_q, exit_q, p_must_yield)``.
+``(Z, 7)`` array of rows ``(p, q, enter_p, exit_p, enter_q, exit_q, p_must_yield)``; where two routes share lanes,
+``shared[p, q]`` holds the arc lengths on q where that shared part begins and ends (a diverge ends it).
 """
 
 from __future__ import annotations
@@ -31,10 +32,10 @@ from ..world.intention import Intention
 PARAM_NAMES = ("step_s", "accel", "decel", "comfort_decel", "ego_length", "crash_margin", "r_goal", "r_crash",
                "crash_speed_weight", "r_action", "k_speed", "v_max", "r_comm", "r_intention", "r_ttc",
                "ttc_threshold_s", "p_yield", "speed_gain", "max_accel", "brake", "min_gap", "time_headway",
-               "yield_margin_s", "accel_noise", "speed_bin", "intention_switch")
+               "yield_margin_s", "accel_noise", "speed_bin", "intention_switch", "brake_hold_s")
 (P_DT, P_ACCEL, P_DECEL, P_COMFORT, P_LEN, P_CRASH_MARGIN, P_R_GOAL, P_R_CRASH, P_CRASH_SPEED, P_R_ACTION, P_K_SPEED,
  P_V_MAX, P_R_COMM, P_R_INTENTION, P_R_TTC, P_TTC, P_P_YIELD, P_GAIN, P_MAX_ACCEL, P_BRAKE, P_MIN_GAP, P_HEADWAY,
- P_YIELD_MARGIN, P_NOISE, P_SPEED_BIN, P_SWITCH) = range(len(PARAM_NAMES))
+ P_YIELD_MARGIN, P_NOISE, P_SPEED_BIN, P_SWITCH, P_BRAKE_HOLD) = range(len(PARAM_NAMES))
 
 ACCELERATE, DECELERATE, CONSTANT = 0, 1, 2
 AGGRESSIVE = int(Intention.AGGRESSIVE)
@@ -42,6 +43,7 @@ GRID_INV = 2.0  # 1 / cpod_model.GRID
 EGO_EXIT_MARGIN_M = 2.5  # the ego waits for a vehicle until it is this far past the zone's exit [m]
 APPROACH_M = 80.0  # a vehicle farther than this from a zone does not count as approaching it [m]
 STOP_MARGIN_M = 1.0  # a vehicle that gives way stops this far before the zone [m]
+VEH_COLS = 5  # cpod_model.VEH_COLS: s, v, intention, route, braking
 MAX_OBS_SLOTS = 10  # 6 bits a vehicle: at most 10 speeds fit an int64 key
 TWO53 = 9007199254740992.0  # 2**53
 INF = np.inf
@@ -76,9 +78,10 @@ def _idm(v, gap, v_lead, P):
 
 @inlined
 def _gap_on(i, k, S, R, offset, shared, L):
-    """Bumper gap from joint vehicle ``i`` to ``k`` where ``k`` is ahead of it on a shared path, else inf."""
+    """Bumper gap from joint vehicle ``i`` to ``k`` where ``k`` is ahead of it on a shared path (on the lanes both
+    routes share, not past a diverge), else inf."""
     s_on = S[k] + offset[R[i], R[k]]
-    if S[k] >= shared[R[i], R[k]] and s_on > S[i]:
+    if shared[R[i], R[k], 0] <= S[k] < shared[R[i], R[k], 1] and s_on > S[i]:
         return s_on - S[i] - L
     return INF
 
@@ -151,17 +154,19 @@ def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin, offse
 
 
 @inlined
-def _load(states, i, m, ego_route, S, V, R, I):
+def _load(states, i, m, ego_route, S, V, R, I, B):
     """Particle ``i`` of ``states`` into the joint arrays (index 0 the ego, ``1 + j`` vehicle ``j``)."""
     S[0] = states[i, 0]
     V[0] = states[i, 1]
     R[0] = ego_route
+    B[0] = 0.0
     for j in range(m):
-        c = 2 + 4 * j
+        c = 2 + VEH_COLS * j
         S[j + 1] = states[i, c]
         V[j + 1] = states[i, c + 1]
         I[j + 1] = np.int64(states[i, c + 2])
         R[j + 1] = np.int64(states[i, c + 3])
+        B[j + 1] = states[i, c + 4]
 
 
 @inlined
@@ -171,11 +176,11 @@ def _allowed_at(allowed, s):
 
 @compiled
 def _scratch(k1):
-    """Work arrays of one joint state, M + 1 each: S, V, R, I, A, S1, V1, and the gaps after a step from the
-    ego (G0) and from the IOV (GI). Allocated once per public kernel call and handed down, so a rollout's
-    steps allocate nothing."""
+    """Work arrays of one joint state, M + 1 each: S, V, R, I, A, S1, V1, the gaps after a step from the
+    ego (G0) and from the IOV (GI), and the braking each vehicle goes on with (B). Allocated once per public
+    kernel call and handed down, so a rollout's steps allocate nothing."""
     return (np.empty(k1), np.empty(k1), np.empty(k1, dtype=np.int64), np.zeros(k1, dtype=np.int64), np.empty(k1),
-            np.empty(k1), np.empty(k1), np.full(k1, INF), np.full(k1, INF))
+            np.empty(k1), np.empty(k1), np.full(k1, INF), np.full(k1, INF), np.zeros(k1))
 
 
 @compiled
@@ -187,19 +192,22 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
     The particle loop lives here, not around a per-particle function: an inlined call per particle with a
     dozen array arguments cost more in reference counting than its arithmetic.
     """
-    S, V, R, I, A, S1, V1, G0, GI = work  # G0[0] and GI stay INF where nothing writes them
+    S, V, R, I, A, S1, V1, G0, GI, B = work  # G0[0] and GI stay INF where nothing writes them
     k1 = m + 1
     dt, L = P[P_DT], P[P_LEN]
     g_max = v_ref.shape[1] - 1
     nz = zones.shape[0]
+    # an observed braking goes on for brake_hold_s on average: it ends this step with this chance
+    release = 1.0 if P[P_BRAKE_HOLD] <= 0.0 else 1.0 - math.exp(-dt / P[P_BRAKE_HOLD])
     for i in range(cur.shape[0]):
         if not todo[i]:
             continue
         action = act[i] if pin < 0 else 3 * pin + act[i]
         a_cpod, a_acc = action // 3, action % 3
         ui = u[i]
-        _load(cur, i, m, ego_route, S, V, R, I)
-        # obstacles, paper Eq. (4)-(6): intention speed, IDM to the leader, yielding with probability p_yield
+        _load(cur, i, m, ego_route, S, V, R, I, B)
+        # obstacles, paper Eq. (4)-(6): intention speed, IDM to the leader, yielding with probability p_yield, and
+        # an observed braking that goes on (a driver brakes for a reason, seen by the model or not)
         for j in range(1, k1):
             target = speed_factor[I[j]] * v_ref[R[j], min(np.int64(S[j] * GRID_INV), g_max)]
             a = min(max(P[P_GAIN] * (target - V[j]), -P[P_BRAKE]), P[P_MAX_ACCEL])
@@ -215,6 +223,8 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
                                       sight, sight_inv)
                 if stop < INF:
                     a = min(a, _idm(V[j], stop - S[j], 0.0, P))
+            if B[j] < 0.0 and P[P_BRAKE_HOLD] > 0.0:
+                a = min(a, B[j])
             a += (2.0 * _uniform(ui, m + j) - 1.0) * P[P_NOISE]
             A[j] = min(max(a, -P[P_BRAKE] - 2.0), P[P_MAX_ACCEL])
         # the ego through its speed governor
@@ -229,7 +239,7 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
         nxt[i, 0] = S1[0]
         nxt[i, 1] = V1[0]
         for j in range(m):
-            c = 2 + 4 * j
+            c = 2 + VEH_COLS * j
             nxt[i, c] = S1[j + 1]
             nxt[i, c + 1] = V1[j + 1]
             nxt[i, c + 2] = cur[i, c + 2]
@@ -238,6 +248,8 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
             if P[P_SWITCH] > 0.0 and _uniform(ui, 2 * m + 1 + j) < P[P_SWITCH]:
                 nxt[i, c + 2] = (I[j + 1] + 1 + np.int64(3.0 * _uniform(ui, 3 * m + 1 + j))) % 4
             nxt[i, c + 3] = cur[i, c + 3]
+            b = cur[i, c + 4]
+            nxt[i, c + 4] = 0.0 if b < 0.0 and _uniform(ui, 4 * m + 1 + j) < release else b
         # rewards, paper §IV-B-5
         crash = False
         for j in range(1, k1):
@@ -288,32 +300,37 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
 def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed, sight, sight_inv, P, work):
     """For each particle ``i`` with ``todo[i]``: the cautious rollout driver's own ``a_acc`` (before its group's
     majority) into ``vote[i]``."""
-    S, V, R, I = work[0], work[1], work[2], work[3]
+    S, V, R, I, B = work[0], work[1], work[2], work[3], work[9]
     k1 = m + 1
     L, dt = P[P_LEN], P[P_DT]
     for i in range(states.shape[0]):
         if not todo[i]:
             continue
-        _load(states, i, m, ego_route, S, V, R, I)
+        _load(states, i, m, ego_route, S, V, R, I, B)
         v0 = V[0]
-        g0, vl0 = INF, v0
+        g0, vl0, bl0 = INF, v0, 0.0
         if m > 0:
             lead = 1
             for j in range(1, k1):
                 g = _gap_on(0, j, S, R, offset, shared, L)
                 if g < g0:
                     g0, lead = g, j
-            vl0 = V[lead]
+            vl0, bl0 = V[lead], B[lead]
         desired = P[P_MIN_GAP] + v0 * P[P_HEADWAY]
         closing = v0 - vl0
         ttc = g0 / max(closing, 1e-3) if closing > 1e-3 else INF
         brake_dist = v0 * v0 / (2.0 * abs(P[P_DECEL]))
+        # a leader that goes on braking stops within vl0² / 2|b|: the ego keeps room to stop behind it, reacting
+        # within a step (the safe distance of a car-following controller)
+        short = False
+        if bl0 < 0.0 and g0 < INF:
+            short = g0 + vl0 * vl0 / (2.0 * -bl0) - (v0 * dt + brake_dist) < P[P_MIN_GAP]
         # where the ego must stop to give way at its next conflict zone (it plans to clear it at its own accel)
         # the ego's own give-way counts every vehicle of the particle, seen or not: its vote is the particle's, and
         # the group's majority (what the history tells) decides, so it brakes for what the IOV's map has shown
         ego_stop = _give_way_stop(0, S, V, R, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M, P[P_YIELD_MARGIN], offset, shared,
                                   sight, 0.0)
-        if g0 < desired or ttc < 3.0 or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
+        if g0 < desired or ttc < 3.0 or short or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
             vote[i] = DECELERATE
         elif v0 < _allowed_at(allowed, S[0]) - 0.5 and g0 > 1.5 * desired + 5.0:
             vote[i] = ACCELERATE
@@ -571,15 +588,16 @@ def upper_bounds(states, goal_s, cpod_best, P, gamma, s_grid, v_grid, table):
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on a one-particle model with one vehicle and one
     zone, so that the first real decision is not the one that pays for it."""
-    states = np.array([[0.0, 5.0, 10.0, 5.0, 2.0, 0.0]])
+    states = np.array([[0.0, 5.0, 10.0, 5.0, 2.0, 0.0, -1.0]])
     P = np.ones(len(PARAM_NAMES))
-    table = np.zeros((1, 4))
+    table = np.zeros((1, 1))
+    span = np.array([[[0.0, np.inf]]])
     zones = np.array([[0.0, 0.0, 20.0, 25.0, 20.0, 25.0, 1.0]])
-    model = (1, 0, np.full((1, 4), 5.0), table, table, zones, np.full(4, 10.0), np.ones(4), np.zeros(1, dtype=np.bool_),
+    model = (1, 0, np.full((1, 4), 5.0), table, span, zones, np.full(4, 10.0), np.ones(4), np.zeros(1, dtype=np.bool_),
              np.ones((1, 4, 1, 4), dtype=np.uint8), 0.0, 0, 100.0, P)
     one = np.zeros(1, dtype=np.int64)
     step_batch(states, one, -1, np.full(1, 0.5), *model)
-    default_votes(states, one, np.ones(1), 1, 0, table, table, zones, model[6], model[9], model[10], P)
+    default_votes(states, one, np.ones(1), 1, 0, table, span, zones, model[6], model[9], model[10], P)
     rollouts(states, one, np.ones(1), np.full((2, 1), 0.5), 0.95, -1, *model)
     upper_bounds(states, 100.0, 0.0, P, 0.95, np.arange(3.0), np.arange(3.0), np.zeros((3, 3)))
     bilinear(np.arange(3.0), np.arange(3.0), np.zeros((3, 3)), np.ones(2), np.ones(2))

@@ -1,8 +1,10 @@
 """The CPoD POMDP (paper §IV-B) on the solver's batch protocol.
 
 State of one particle (float columns): the ego's ``(s, v)`` along its route, then for each of the M vehicles
-of the extended map ``(s, v, intention, route)``. Only vehicles in the extended map are in the model: that is
-how cooperative perception changes the prediction of the IOV (paper Eq. 5).
+of the extended map ``(s, v, intention, route, braking)``. Only vehicles in the extended map are in the model: that
+is how cooperative perception changes the prediction of the IOV (paper Eq. 5). ``braking`` [m/s², ≤ 0] is the
+deceleration the vehicle was observed to brake at (:mod:`cpod_common.planning.motion_estimate`; 0 when it was not
+braking beyond doubt).
 
 Actions are ``A_cpod × A_acc`` (paper §IV-B-1): ``action = 3 * cpod + acc`` with ``cpod`` 0 = DEACTIVE,
 1 = ACTIVE and ``acc`` 0 = ACCELERATE, 1 = DECELERATE, 2 = CONSTANT.
@@ -10,7 +12,10 @@ Actions are ``A_cpod × A_acc`` (paper §IV-B-1): ``action = 3 * cpod + acc`` wi
 Obstacle transition (paper Eq. 4–6): each vehicle's speed tracks its intention's target (Table II), keeps an
 IDM gap to whatever is ahead of it on its path, and, unless AGGRESSIVE, decelerates with probability
 ``p_yield`` when a vehicle with priority (any vehicle in the model, the ego included) would reach their
-shared conflict zone before it has cleared it. The intention stays constant while planning.
+shared conflict zone before it has cleared it. A vehicle seen braking goes on braking at least that hard, for
+``brake_hold_s`` on average (a chance ``1 − exp(−Δt/brake_hold_s)`` a step that its reason is gone): a driver
+brakes for a reason, which the model may not hold (a car ahead of the IOV that the ego cannot see). The
+intention stays constant while planning (the paper), unless ``intention_switch`` says otherwise.
 
 Observations are every vehicle's speed, binned, and the ego's; a vehicle that only the IOV sees is observed
 only after an ACTIVE step, which is what ACTIVE buys inside the tree.
@@ -39,7 +44,7 @@ ACCELERATE, DECELERATE, CONSTANT = 0, 1, 2
 DEACTIVE, ACTIVE = 0, 1
 NUM_ACTIONS = 6
 EGO_COLS = 2  # s, v
-VEH_COLS = 4  # s, v, intention, route index
+VEH_COLS = 5  # s, v, intention, route index, braking [m/s²] (kernels.VEH_COLS)
 GRID = 0.5  # spacing of the route tables [m]
 ABSENT_S = 1.0e6  # where a particle parks a hypothesised vehicle that is not there: beyond every route [m]
 
@@ -88,6 +93,17 @@ class CpodConfig:
     # intention while planning, which occlusion "paper" keeps; "hypotheses" plans with a scenario's own value, else
     # with the tracker's switch_prob (EgoAgent) [-]
     intention_switch: float = 0.0
+    # a vehicle seen braking goes on braking this long on average in the prediction; 0: it does not (the paper's
+    # obstacle state, speed only). Chosen by the prediction error of observed vehicles' speeds, no mode compared
+    # (docs/prediction.md) [s]
+    brake_hold_s: float = float("inf")
+    # what counts as braking (motion_estimate.observed_braking): the estimated deceleration beyond this floor
+    # [m/s²] plus brake_z standard errors of the estimate
+    brake_floor: float = 0.0
+    brake_z: float = 2.5
+    # how much harder or softer it may go on braking than estimated: each particle draws its braking from a normal of
+    # this std around the estimate (the spread of the realised rate over the next 1-2 s) [m/s²]
+    brake_spread: float = 0.65
 
     @classmethod
     def from_table(cls, table: dict) -> "CpodConfig":
@@ -108,8 +124,11 @@ class RouteTables:
     """Per-route lookup tables shared by every model the ego builds (routes do not change in a run).
 
     ``v_ref[r]`` is the road context's reference speed on a grid of ``GRID`` m; ``offset[p, q]`` maps an arc
-    length on route q to route p where they share lanes (from ``shared_q[p, q]`` on q); NaN and inf where they never
-    do; ``zones`` lists conflict zones between routes before they join.
+    length on route q to route p where they share lanes (from ``shared_q[p, q]`` to ``shared_end_q[p, q]`` on q);
+    NaN and inf where they never do; ``zones`` lists conflict zones between routes before they join. Where two
+    routes share lanes and then split (a diverge), the stretch where their lanes part is no conflict zone of the
+    model: a vehicle there is still ahead on the other's path until the zone's end (``shared_end_q``), and past it
+    on a path of its own.
     """
 
     route_ids: tuple[str, ...]
@@ -117,6 +136,16 @@ class RouteTables:
     offset: np.ndarray  # (R, R) s_p = s_q + offset[p, q] on the shared part
     shared_q: np.ndarray  # (R, R) arc length on q where the shared part begins
     zones: dict = field(default_factory=dict)  # (p, q) -> (enter_p, exit_p, enter_q, exit_q, p_must_yield)
+    shared_end_q: np.ndarray | None = None  # (R, R) arc length on q where the shared part ends (inf: never)
+
+    def __post_init__(self):
+        if self.shared_end_q is None:
+            self.shared_end_q = np.where(np.isfinite(self.shared_q), np.inf, -np.inf)
+
+    @property
+    def shared_span(self) -> np.ndarray:
+        """(R, R, 2): ``shared_q`` and ``shared_end_q`` side by side, as the kernels read them."""
+        return np.stack([self.shared_q, self.shared_end_q], axis=-1)
 
     @classmethod
     def build(cls, network, v_ref_route) -> "RouteTables":
@@ -128,6 +157,7 @@ class RouteTables:
         n = len(ids)
         offset = np.full((n, n), np.nan)
         shared_q = np.full((n, n), np.inf)
+        shared_end_q = np.full((n, n), -np.inf)
         for p, rp in enumerate(ids):
             route_p = network.routes[rp]
             for q, rq in enumerate(ids):
@@ -137,17 +167,35 @@ class RouteTables:
                         lq = route_q.lanes.index(lane)
                         offset[p, q] = route_p.lane_start[li] - route_q.lane_start[lq]
                         shared_q[p, q] = route_q.lane_start[lq]
+                        shared_end_q[p, q] = np.inf
+                        k = 0  # the shared run of lanes, in both routes' order: where it ends, they part
+                        while li + k < len(route_p.lanes) and lq + k < len(route_q.lanes) and \
+                                route_p.lanes[li + k] is route_q.lanes[lq + k]:
+                            k += 1
+                        if lq + k < len(route_q.lanes) and li + k < len(route_p.lanes):
+                            shared_end_q[p, q] = route_q.lane_start[lq + k]
                         break
         zones = {}
         for z in network.conflicts:
             p, q = ids.index(z.route_a), ids.index(z.route_b)
+            if _diverges(network, z):  # the lanes part: followers stay followers until the zone's end
+                shared_end_q[p, q] = max(shared_end_q[p, q], z.exit_b)
+                shared_end_q[q, p] = max(shared_end_q[q, p], z.exit_a)
+                continue
             zones[(p, q)] = (z.enter_a, z.exit_a, z.enter_b, z.exit_b, z.must_yield(z.route_a))
             zones[(q, p)] = (z.enter_b, z.exit_b, z.enter_a, z.exit_a, z.must_yield(z.route_b))
-        return cls(ids, v_ref, offset, shared_q, zones)
+        return cls(ids, v_ref, offset, shared_q, zones, shared_end_q)
 
     def lookup(self, route_idx: np.ndarray, s: np.ndarray) -> np.ndarray:
         i = np.minimum((s * (1.0 / GRID)).astype(np.int64), self.v_ref.shape[1] - 1)  # s >= 0
         return self.v_ref[route_idx, i]
+
+
+def _diverges(network, zone) -> bool:
+    """Whether a conflict zone is where two routes part after sharing a lane: both arrive at it on one lane."""
+    a, b = network.routes[zone.route_a], network.routes[zone.route_b]
+    before_a, before_b = a.lane_at(max(zone.enter_a - 1.0, 0.0)), b.lane_at(max(zone.enter_b - 1.0, 0.0))
+    return before_a is before_b
 
 
 @dataclass(frozen=True)
@@ -165,6 +213,7 @@ class ModelVehicle:
     # cpod_common.planning.occluded_vehicles): draws of (route index, s [m], v [m/s], intention) that the particles pick
     # from instead of the fields above; s = ABSENT_S where a draw holds no vehicle
     samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    braking: float = 0.0  # the deceleration it was seen braking at, which the model lets it go on with [m/s², ≤ 0]
 
 
 @dataclass(frozen=True)
@@ -253,7 +302,7 @@ class CpodModel(BatchPOMDP):
             sight, sight_inv = _c(ctx.sight.table, np.uint8), 1.0 / ctx.sight.step
         else:
             sight, sight_inv = _NO_SIGHT, 0.0
-        self._kernel_model = (self.m, int(ctx.ego_route), _c(tables.v_ref), _c(tables.offset), _c(tables.shared_q),
+        self._kernel_model = (self.m, int(ctx.ego_route), _c(tables.v_ref), _c(tables.offset), _c(tables.shared_span),
                               self._zone_rows, _c(ctx.ego_v_allowed), _c(SPEED_FACTOR), _c(self.coop, np.bool_),
                               sight, sight_inv, self._iov, float(ctx.goal_s), self._params)
 
@@ -269,6 +318,7 @@ class CpodModel(BatchPOMDP):
                 pick = rng.integers(len(veh.samples[0]), size=k)
                 route, s, v, intention = (np.asarray(a)[pick] for a in veh.samples)
                 states[:, col], states[:, col + 1], states[:, col + 2], states[:, col + 3] = s, v, intention, route
+                states[:, col + 4] = 0.0  # unseen now: no braking observed
                 continue
             choice = rng.choice(len(veh.routes), size=k, p=np.array(veh.route_probs) / sum(veh.route_probs))
             states[:, col] = np.array(veh.s)[choice]
@@ -276,6 +326,10 @@ class CpodModel(BatchPOMDP):
             b = np.maximum(np.array(veh.belief, dtype=float), 0.0)
             states[:, col + 2] = rng.choice(4, size=k, p=b / b.sum())
             states[:, col + 3] = np.array(veh.routes)[choice]
+            braking = min(float(veh.braking), 0.0) if self.cfg.brake_hold_s > 0.0 else 0.0
+            if braking < 0.0:  # each particle: how hard it goes on braking, around the estimate
+                braking = np.clip(braking + self.cfg.brake_spread * rng.standard_normal(k), -self.cfg.brake, 0.0)
+            states[:, col + 4] = braking
         return states
 
     def iov_behaviour_weights(self, states: np.ndarray, accel_obs: float, sigma: float, rng: np.random.Generator,
@@ -284,11 +338,13 @@ class CpodModel(BatchPOMDP):
         to what it sees, so its braking is evidence of what the ego does not see (a stopped car ahead of it, a
         main-road car it gives way to). The model's own step predicts the IOV's acceleration in each state (the
         mean likelihood over ``draws`` random streams, ego CONSTANT and DEACTIVE); the likelihood of the
-        observation is Gaussian with ``sigma``. None without an IOV; uniform if nothing explains it."""
+        observation is Gaussian with ``sigma``. None without an IOV; uniform if nothing explains it. The IOV's
+        observed braking is left out of the state here: it is what the particles are asked to explain."""
         if self.ctx.iov is None:
             return None
         n = len(states)
         rows = np.repeat(states, draws, axis=0)
+        rows[:, EGO_COLS + VEH_COLS * self.ctx.iov + 4] = 0.0
         res = self.step(rows, CONSTANT, rng.random(n * draws))  # CONSTANT is 3 * DEACTIVE + CONSTANT, or pinned
         col = EGO_COLS + VEH_COLS * self.ctx.iov + 1
         predicted = (res.next_states[:, col] - rows[:, col]) / self.cfg.step_s

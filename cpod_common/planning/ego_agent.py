@@ -25,6 +25,7 @@ from .cpod_model import (ACC_NAMES, ACTIVE, CPOD_NAMES, DEACTIVE, GRID, CpodMode
 from ..world.intention import Intention
 from .iov import identify_iov
 from .map_value import SearchInputs
+from .motion_estimate import AccelerationEstimator, observed_braking
 from ..world.kinematics import PurePursuit
 from ..wire.messages import Control, Decision, PlannerStats, SensingMap, SensorFrame
 from .occluded_vehicles import UnseenVehicles
@@ -89,6 +90,7 @@ class EgoAgent:
         self.connected = {v.id for v in scenario.vehicles if v.connected and v.id != spec.id}
         self.decision_every = round(scenario.sim.decision_period / scenario.sim.dt)
         self.tracker = PurePursuit()
+        self.motion = AccelerationEstimator()  # every vehicle's acceleration, from the speeds it was seen at
         self.s = init.s
         self.a_acc, self.a_cpod = 2, DEACTIVE  # CONSTANT, DEACTIVE until the first decision
         self.iov: str | None = None
@@ -103,6 +105,8 @@ class EgoAgent:
     def act(self, frame: SensorFrame, v2v: Mapping[str, SensingMap] | None = None) -> Control:
         own = frame.own
         steer, self.s = self.tracker.steer(self.route, own.x, own.y, own.heading, own.speed, self.s)
+        for o in frame.map.objects:  # every tick: the speeds that give each vehicle's acceleration
+            self.motion.observe(frame.t, o.id, o.speed, o.cov[15])
         for src, smap in (v2v or {}).items():
             if src == self.iov:
                 self.last_iov_map = smap
@@ -137,6 +141,11 @@ class EgoAgent:
     def decide(self, frame: SensorFrame) -> Decision:
         own_ids = {o.id for o in frame.map.objects}
         merged = self.extended_map(frame)
+        if merged is not frame.map:  # the IOV's map adds speeds of what only it sees, at its own time
+            for o in self.last_iov_map.objects:
+                if o.id not in own_ids:
+                    self.motion.observe(self.last_iov_map.t, o.id, o.speed, o.cov[15])
+        self.motion.forget_before(frame.t)
         objects = perceived_objects(merged)
         self.beliefs.update(merged, objects)  # the merged map's perceived objects, computed once
         ego_view = self._update_unseen(frame, merged, objects) if self.unseen is not None else None
@@ -230,6 +239,14 @@ class EgoAgent:
                                      (frame.own.x, frame.own.y), ego_view, self.period, self.cfg.relevance_m)
         return dataclasses.replace(ctx, vehicles=ctx.vehicles + tuple(extra), sight=self.unseen.sight)
 
+    def _braking(self, vid: str, t: float) -> float:
+        """The deceleration ``vid`` is seen braking at, which the model lets it go on with (0: none beyond doubt,
+        or the prediction without it: ``brake_hold_s`` = 0)."""
+        m = self.cfg.model
+        if m.brake_hold_s <= 0.0:
+            return 0.0
+        return observed_braking(self.motion, vid, t, m.brake_floor, m.brake_z, m.brake)
+
     def _context(self, frame: SensorFrame, objects, own_ids) -> PlanningContext:
         own = frame.own
         vehicles = []
@@ -247,7 +264,8 @@ class EgoAgent:
             vehicles.append(ModelVehicle(
                 o.id, tuple(self.tables.route_ids.index(r) for r in routes),
                 tuple(probs[r] for r in routes), tuple(where.route_s[r] for r in routes),
-                max(o.speed, 0.0), tuple(self.beliefs.belief(o.id)), o.id not in own_ids))
+                max(o.speed, 0.0), tuple(self.beliefs.belief(o.id)), o.id not in own_ids,
+                braking=self._braking(o.id, frame.t)))
         iov_slot = next((i for i, v in enumerate(vehicles) if v.id == self.iov), None)
         return PlanningContext(self.route_index, self.s, max(own.speed, 0.0), self.goal_s, self.allowed,
                                tuple(vehicles), iov_slot, self.ego_value)

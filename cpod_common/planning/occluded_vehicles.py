@@ -136,6 +136,6 @@ class UnseenVehicles:
         t = self.tables
         for b in view.blockers:  # on the observer's path and beyond a vehicle it sees ahead: hidden
             on = s + t.offset[view.route, routes]
-            shared = s >= t.shared_q[view.route, routes]
+            shared = (s >= t.shared_q[view.route, routes]) & (s < t.shared_end_q[view.route, routes])
             out &= ~(shared & (on > b))
         return out

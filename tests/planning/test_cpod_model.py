@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from cpod_common.planning.cpod_model import (ACCELERATE, ACTIVE, CONSTANT, DEACTIVE, DECELERATE, CpodConfig, CpodModel,
-                                    EgoValueTable, ModelVehicle, PlanningContext, RouteTables, action_of)
+                                    EGO_COLS, VEH_COLS, EgoValueTable, ModelVehicle, PlanningContext, RouteTables,
+                                    action_of)
 from cpod_common.planning.ego_agent import ego_allowed_speeds
 from cpod_common.planning.road_context import RoadContext
 
@@ -63,7 +64,7 @@ def test_a_cooperative_only_vehicle_is_observed_only_after_an_active_step(settin
     assert len(np.unique(on.obs_keys)) > len(np.unique(off.obs_keys))
     # and while DEACTIVE nothing about it reaches the observation
     faster = states.copy()
-    faster[:, 2 + 4 + 1] += 3.0
+    faster[:, EGO_COLS + VEH_COLS + 1] += 3.0
     np.testing.assert_array_equal(m.step(faster, action_of(DEACTIVE, CONSTANT), u).obs_keys, off.obs_keys)
 
 
@@ -244,6 +245,88 @@ def test_a_vehicle_changes_its_intention_only_at_the_configured_rate(setting, sw
     n = 4000
     before = model.initial_particles(n, rng)
     after = model.step(before, action_of(DEACTIVE, CONSTANT), rng.random(n)).next_states
-    changed = after[:, 4] != before[:, 4]
-    assert set(np.unique(after[:, 4])) <= {0.0, 1.0, 2.0, 3.0}
+    changed = after[:, EGO_COLS + 2] != before[:, EGO_COLS + 2]
+    assert set(np.unique(after[:, EGO_COLS + 2])) <= {0.0, 1.0, 2.0, 3.0}
     assert abs(changed.mean() - switch) < 0.03
+
+
+def _iov_alone(setting, braking, hold, n=2000, steps=6, v=9.0, spread=0.0):
+    """The IOV's speeds and braking columns after ``steps`` steps when it was seen braking at ``braking`` [m/s²]."""
+    from dataclasses import replace
+    base = make_model(setting, [("iov", "minor_to_east", 40.0, v, NORMAL, False)], ego_s=20.0, ego_v=v)
+    vehicle = replace(base.ctx.vehicles[0], braking=braking)
+    ctx = replace(base.ctx, vehicles=(vehicle,))
+    model = CpodModel(ctx, base.tables, replace(CpodConfig(), brake_hold_s=hold, brake_spread=spread))
+    rng = np.random.default_rng(7)
+    states = model.initial_particles(n, rng)
+    for _ in range(steps):
+        states = model.step(states, action_of(DEACTIVE, CONSTANT), rng.random(n)).next_states
+    return states[:, EGO_COLS + 1], states[:, EGO_COLS + 4]
+
+
+def test_a_vehicle_seen_braking_goes_on_braking_for_as_long_as_the_model_holds_it(setting):
+    """Issue 25: the obstacle state carries the observed braking; a NORMAL IOV no longer speeds up again."""
+    free, _ = _iov_alone(setting, 0.0, float("inf"))
+    held, column = _iov_alone(setting, -2.0, float("inf"))
+    assert np.mean(free) > 5.0  # a NORMAL IOV on a minor road heads for its limit: it does not slow by itself
+    assert np.mean(held) < 9.0 - 2.0 * 3.0 + 0.5  # 3 s at -2
+    assert (column == -2.0).all()  # never released
+    _, spread = _iov_alone(setting, -2.0, float("inf"), spread=0.65, steps=0)
+    assert spread.std() == pytest.approx(0.65, rel=0.1) and spread.max() <= 0.0 and spread.min() >= -4.0
+    released, column = _iov_alone(setting, -2.0, 1.0)
+    assert 0.9 < np.mean(column == 0) < 1.0  # a mean hold of 1 s: most released within 3 s, not all
+    assert np.mean(free) > np.mean(released) > np.mean(held)
+    off, _ = _iov_alone(setting, -2.0, 0.0)  # brake_hold_s = 0: the prediction without it
+    np.testing.assert_array_equal(off, free)
+
+
+def test_the_rollout_driver_stops_behind_a_leader_that_goes_on_braking(setting):
+    """A car-following lower bound: behind a leader that brakes to a stop, the default policy brakes in time and
+    never closes under the crash margin; behind a steady one it keeps its speed."""
+    from dataclasses import replace
+    groups, w = np.zeros(1, dtype=np.int64), np.ones(1)
+    for braking in (0.0, -3.0):
+        base = make_model(setting, [("iov", "minor_to_east", 47.0, 5.0, NORMAL, False)], ego_s=25.0, ego_v=5.0)
+        ctx = replace(base.ctx, vehicles=(replace(base.ctx.vehicles[0], braking=braking),))
+        model = CpodModel(ctx, base.tables, replace(CpodConfig(), brake_spread=0.0, accel_noise=0.0))
+        states = model.initial_particles(1, np.random.default_rng(0))
+        gaps, actions = [], []
+        for _ in range(12):
+            a = int(model.default_action(states, groups, w)[0])
+            actions.append(a)
+            res = model.step(states, a, np.full(1, 0.5))
+            states = res.next_states
+            gaps.append(states[0, EGO_COLS] - states[0, 0] - CpodConfig().ego_length)
+            assert not res.terminal[0] or states[0, 0] >= model.ctx.goal_s
+        if braking == 0.0:
+            assert DECELERATE not in actions[:4] and min(gaps) > 10.0
+        else:
+            assert DECELERATE in actions and min(gaps) > CpodConfig().crash_margin
+
+
+def test_a_vehicle_that_took_the_other_branch_of_a_diverge_is_no_longer_ahead_of_the_ego():
+    """Two routes share a lane, then part: where their lanes part the model keeps them as leader and follower (no
+    conflict zone), and past that stretch a car stopped on the other branch is not in the ego's way."""
+    from cpod_common.world.roads import Lane, Polyline, RoadNetwork
+
+    lanes = [Lane("a", Polyline([[0.0, 0.0], [60.0, 0.0]]), 10.0), Lane("b", Polyline([[60.0, 0.0], [200.0, 0.0]]), 10.0),
+             Lane("exit", Polyline([[60.0, 0.0], [200.0, -50.0]]), 10.0)]
+    net = RoadNetwork.build(lanes, {"straight": ["a", "b"], "out": ["a", "exit"]}, [])
+    assert len(net.conflicts) == 1  # the stretch where the lanes are still within a lane width
+    zone = net.conflicts[0]
+    tables = RouteTables.build(net, lambda r, s: np.full_like(np.asarray(s, dtype=float), 10.0))
+    ids = tables.route_ids
+    p, q = ids.index("straight"), ids.index("out")
+    assert tables.zones == {} and tables.shared_end_q[p, q] == pytest.approx(zone.on("out")[1])
+    allowed = np.full(tables.v_ref.shape[1], 10.0)
+    end = zone.on("out")[1]
+
+    def crash_now(other_s):
+        veh = ModelVehicle("iov", (q,), (1.0,), (other_s,), 0.0, NORMAL, False)
+        ctx = PlanningContext(p, end - 5.0, 8.0, 180.0, allowed, (veh,), 0)
+        model = CpodModel(ctx, tables, CpodConfig())
+        states = model.initial_particles(1, np.random.default_rng(0))
+        return bool(model.step(states, action_of(DEACTIVE, CONSTANT), np.full(1, 0.5)).terminal[0])
+
+    assert crash_now(end - 1.0)  # still where the lanes part: right ahead of the ego (gap under the margin)
+    assert not crash_now(end + 1.0) and not crash_now(end + 4.0)

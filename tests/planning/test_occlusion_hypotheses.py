@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from cpod_common.world import scenarios
-from cpod_common.planning.cpod_model import (ABSENT_S, ACTIVE, CONSTANT, DEACTIVE, CpodConfig, CpodModel, EgoValueTable,
+from cpod_common.planning.cpod_model import (ABSENT_S, ACTIVE, CONSTANT, DEACTIVE, EGO_COLS, VEH_COLS, CpodConfig,
+                                    CpodModel, EgoValueTable,
                                     ModelVehicle, PlanningContext, RouteTables, action_of)
 from cpod_common.planning.ego_agent import EgoAgent, ego_allowed_speeds
 from cpod_common.planning.planner_config import PlannerConfig
@@ -67,7 +68,7 @@ def test_active_shows_what_the_iov_sees_and_deactive_only_what_the_ego_does(cros
     # nothing to farm: what ACTIVE buys is an observation; its reward is DEACTIVE's plus R_comm, in every state
     assert not on.terminal.any()
     np.testing.assert_allclose(on.rewards - off.rewards, CpodConfig().r_comm)
-    there = states[:, 6] < ABSENT_S
+    there = states[:, EGO_COLS + VEH_COLS] < ABSENT_S
     slot = lambda keys: (keys // 2) % 64  # the main-road vehicle's 6 bits of the key (63: not seen)
     assert there.any() and (~there).any()
     assert (slot(off.obs_keys) == 63).all()  # DEACTIVE: the ego cannot see past the corner, there or not
@@ -108,8 +109,10 @@ def decisions(scenario, seed, planner, max_time=None):
 
 @pytest.mark.parametrize("name", ["t_junction", "single_lane"])
 def test_the_paper_option_decides_as_before_the_option_existed(name):
+    """Without the observed braking (brake_hold_s = 0, issue 25's prediction off) the paper option is the model it was."""
     scenario = scenarios.load(name)
-    paper = dataclasses.replace(PlannerConfig.from_table(scenario.planner), occlusion="paper")
+    cfg = PlannerConfig.from_table(scenario.planner)
+    paper = dataclasses.replace(cfg, occlusion="paper", model=dataclasses.replace(cfg.model, brake_hold_s=0.0))
     assert decisions(scenario, 5, paper)[0] == PAPER_DECISIONS[name]
 
 
@@ -140,7 +143,7 @@ def test_the_iov_braking_weighs_up_the_unseen_car_it_brakes_for(single_lane, tmp
                            RouteVisibility.build(single_lane.network, single_lane.sensor))
     m = CpodModel(ctx_, tables, cfg)
     states = m.initial_particles(k, np.random.default_rng(0))
-    stopped = states[:, 6] < ABSENT_S
+    stopped = states[:, EGO_COLS + VEH_COLS] < ABSENT_S
     braking = m.iov_behaviour_weights(states, -4.0, 0.6, np.random.default_rng(1))
     cruising = m.iov_behaviour_weights(states, 0.0, 0.6, np.random.default_rng(1))
     assert abs(braking.sum() - 1.0) < 1e-12 and abs(cruising.sum() - 1.0) < 1e-12
