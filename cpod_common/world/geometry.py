@@ -144,3 +144,56 @@ def inset_polygon(polygon, distance: float) -> np.ndarray:
     if np.any(np.sum(moved * edges, axis=1) <= 0.0):
         raise ValueError(f"an inset of {distance:g} m turns an edge around: the polygon is too thin")
     return out
+
+
+def _unit_normals(polys: np.ndarray) -> np.ndarray:
+    """The unit normal of every edge of ``(..., M, 2)`` polygons: ``(..., M, 2)``."""
+    edges = np.roll(polys, -1, axis=-2) - polys
+    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
+    return normals / np.linalg.norm(normals, axis=-1, keepdims=True)
+
+
+def _point_segment_distances(points: np.ndarray, polys: np.ndarray) -> np.ndarray:
+    """The smallest distance from every one of ``(N, P, 2)`` points to the edges of its ``(N, M, 2)`` polygon:
+    ``(N,)``."""
+    start = polys[:, None, :, :]  # (N, 1, M, 2)
+    along = (np.roll(polys, -1, axis=-2) - polys)[:, None, :, :]
+    rel = points[:, :, None, :] - start  # (N, P, M, 2)
+    t = np.clip(np.sum(rel * along, axis=-1) / np.sum(along * along, axis=-1), 0.0, 1.0)
+    off = rel - t[..., None] * along
+    return np.sqrt(np.min(np.sum(off * off, axis=-1), axis=(1, 2)))
+
+
+def footprint_gaps(corners, others) -> np.ndarray:
+    """The signed gap [m] from one convex polygon to each of N others: their smallest distance, or, where they
+    overlap, minus the penetration depth (the length of the smallest translation that separates them).
+
+    ``corners`` is ``(M, 2)``, ``others`` ``(N, K, 2)`` (a footprint of :func:`box_corners` is ``(4, 2)``); returns
+    ``(N,)``. Two convex polygons are apart exactly when one of their edge normals separates them (the
+    separating-axis test of :func:`boxes_overlap`), and the penetration depth is the least overlap of their
+    projections on those normals; apart, the nearest points are a corner of one and an edge of the other.
+    """
+    a = np.asarray(corners, dtype=float)
+    b = np.asarray(others, dtype=float)
+    if a.ndim != 2 or a.shape[-1] != 2 or b.ndim != 3 or b.shape[-1] != 2:
+        raise ValueError(f"footprint_gaps: expected (M, 2) corners and (N, K, 2) others, got {a.shape} and {b.shape}")
+    n = len(b)
+    a_n = np.broadcast_to(a, (n, *a.shape))
+    axes = np.concatenate([np.broadcast_to(_unit_normals(a), (n, *a.shape)), _unit_normals(b)], axis=1)
+    pa = np.einsum("nmd,nad->nam", a_n, axes)  # (N, axes, M): every corner on every axis
+    pb = np.einsum("nkd,nad->nak", b, axes)
+    overlap = np.minimum(pa.max(-1) - pb.min(-1), pb.max(-1) - pa.min(-1))  # (N, axes); < 0 on a separating one
+    apart = np.any(overlap < 0.0, axis=1)
+    distance = np.minimum(_point_segment_distances(a_n, b), _point_segment_distances(b, a_n))
+    # apart, the distance is at least the widest separation on an axis: that bound keeps it > 0 in rounding
+    return np.where(apart, np.maximum(distance, -overlap.min(axis=1)), 0.0 - overlap.min(axis=1))
+
+
+def footprint_gap(corners_a, corners_b) -> float:
+    """The signed gap [m] between two convex polygons (``(M, 2)`` corners, e.g. footprints of
+    :func:`box_corners`): their smallest distance, or minus the penetration depth when they overlap; 0 when they
+    touch. See :func:`footprint_gaps`."""
+    b = np.asarray(corners_b, dtype=float)
+    if b.ndim != 2:
+        raise ValueError(f"footprint_gap: expected (M, 2) corners, got {b.shape}")
+    return float(footprint_gaps(corners_a, b[None])[0])

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import box_corners, boxes_overlap
+from .geometry import box_corners, boxes_overlap, footprint_gap, footprint_gaps
 from .kinematics import CarState, step_car
 from ..wire.messages import Control, GroundTruth, OwnState, SensorFrame, VehicleTruth
 from .scenarios import Scenario, Trial
@@ -106,13 +106,31 @@ class World:
         ego = self.scenario.ego.id
         return any(ego in pair for pair in self._in_contact)
 
+    @property
+    def contacts(self) -> tuple[tuple[str, str], ...]:
+        """The pairs of road users whose footprints overlap now (ids in the scenario's order within a pair)."""
+        return tuple(sorted(self._in_contact))
+
+    def footprints(self) -> np.ndarray:
+        """Every vehicle's footprint now, in ``ids``' order: ``(N, 4, 2)`` corners [m]."""
+        fleet = self.fleet()
+        return box_corners(fleet.x, fleet.y, fleet.heading, fleet.length, fleet.width)
+
+    def footprint_gaps(self, vid: str) -> dict[str, float]:
+        """The footprint gap [m] from ``vid`` to every other road user (negative: they overlap, by that much)."""
+        corners = self.footprints()
+        i = self.ids.index(vid)
+        others = [k for k in range(len(self.ids)) if k != i]
+        gaps = footprint_gaps(corners[i], corners[others])
+        return {self.ids[k]: float(g) for k, g in zip(others, gaps)}
+
     def clearance(self, a: str, b: str) -> float:
-        """Bumper-to-bumper gap [m] from ``a`` to ``b``: along the route when they share one, else straight."""
-        la, lb = self.specs[a].length, self.specs[b].length
+        """Gap [m] from ``a`` to ``b``: bumper to bumper along the route when they share one, else the footprint
+        gap (negative when the footprints overlap)."""
         if self.specs[a].route == self.specs[b].route:
-            return self.s[b] - self.s[a] - 0.5 * (la + lb)
-        sa, sb = self.states[a], self.states[b]
-        return float(np.hypot(sb.x - sa.x, sb.y - sa.y)) - 0.5 * (la + lb)
+            return self.s[b] - self.s[a] - 0.5 * (self.specs[a].length + self.specs[b].length)
+        corners = self.footprints()
+        return footprint_gap(corners[self.ids.index(a)], corners[self.ids.index(b)])
 
     def truth(self) -> GroundTruth:
         vehicles = []

@@ -63,3 +63,67 @@ def test_an_inset_moves_every_wall_inward_and_refuses_to_turn_one_around():
     assert outer.min(axis=0).tolist() == [-0.5, -0.5] and outer.max(axis=0).tolist() == [10.5, 4.5]
     with pytest.raises(ValueError, match="too thin"):
         inset_polygon(square, 2.5)  # 4 m wide: walls 2.5 m in from each side cross
+
+
+# ------------------------------------------------------------------------------------------ footprint gaps
+from cpod_common.world.geometry import footprint_gap, footprint_gaps  # noqa: E402
+
+place = st.floats(-100.0, 100.0, allow_nan=False)
+size = st.floats(0.5, 12.0, allow_nan=False)
+boxes = st.builds(lambda x, y, h, ln, w: box_corners(x, y, h, ln, w)[0], place, place, angle, size, size)
+
+
+@given(boxes, boxes)
+def test_the_footprint_gap_is_symmetric_and_negative_exactly_when_the_boxes_overlap(a, b):
+    gap = footprint_gap(a, b)
+    assert gap == pytest.approx(footprint_gap(b, a), abs=1e-9)
+    assert (gap < 0.0) == boxes_overlap(a, b) or abs(gap) < 1e-9  # touching: 0 either way
+
+
+@given(boxes, boxes, place, place)
+def test_the_footprint_gap_does_not_change_when_both_move_together(a, b, dx, dy):
+    shift = np.array([dx, dy])
+    assert footprint_gap(a + shift, b + shift) == pytest.approx(footprint_gap(a, b), abs=1e-9)
+
+
+@given(place, place, size, size, place, place, size, size, st.integers(0, 3))
+def test_aligned_boxes_have_the_axis_aligned_gap(xa, ya, la, wa, xb, yb, lb, wb, quarter):
+    a = box_corners(xa, ya, quarter * np.pi / 2, la, wa)[0]
+    b = box_corners(xb, yb, 0.0, lb, wb)[0]
+    if quarter % 2:  # a quarter turn swaps a's extents
+        la, wa = wa, la
+    gx = abs(xb - xa) - (la + lb) / 2  # per axis: > 0 apart, < 0 minus the overlap
+    gy = abs(yb - ya) - (wa + wb) / 2
+    want = np.hypot(max(gx, 0.0), max(gy, 0.0)) if max(gx, gy) > 0.0 else max(gx, gy)
+    assert footprint_gap(a, b) == pytest.approx(want, abs=1e-9)
+
+
+@given(place, place, angle, size, size, st.floats(0.05, np.pi / 2 - 0.05), st.floats(-0.99, 0.99), size, size)
+def test_boxes_that_touch_have_a_gap_of_zero(x, y, heading, la, wa, tilt, along, lb, wb):
+    # in a's frame: b, tilted, has its leftmost corner on a's front edge and lies ahead of it
+    b = box_corners(0.0, 0.0, tilt, lb, wb)[0]
+    b = b - b[np.argmin(b[:, 0])] + np.array([la / 2, along * wa / 2])
+    pose = Pose2(x, y, heading)
+    a_world = box_corners(x, y, heading, la, wa)[0]
+    b_world = transform_points(pose, b)
+    assert footprint_gap(a_world, b_world) == pytest.approx(0.0, abs=1e-9)
+    # and edge to edge, side by side
+    beside = transform_points(pose, box_corners(0.0, (wa + wb) / 2, 0.0, lb, wb)[0])
+    assert footprint_gap(a_world, beside) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_footprint_gaps_by_hand():
+    a = box_corners(0.0, 0.0, 0.0, 4.0, 2.0)[0]
+    # a corner of a square turned 45° points at a's front edge, 1 m ahead of it
+    diamond = box_corners(2.0 + 1.0 + np.sqrt(2.0) / 2, 0.0, np.pi / 4, 1.0, 1.0)[0]
+    assert footprint_gap(a, diamond) == pytest.approx(1.0)
+    # overlapping by 0.3 m along x and 1 m along y: the cheapest way out is 0.3 m
+    assert footprint_gap(a, box_corners(2.7, 0.5, 0.0, 2.0, 2.0)[0]) == pytest.approx(-0.3)
+    # corner to corner, diagonally apart by (3, 4)
+    assert footprint_gap(a, box_corners(2.0 + 3.0 + 1.0, 1.0 + 4.0 + 1.0, 0.0, 2.0, 2.0)[0]) == pytest.approx(5.0)
+    # the same box: it must move by its smaller extent, 2 m
+    assert footprint_gap(a, a) == pytest.approx(-2.0)
+    many = footprint_gaps(a, box_corners([10.0, 0.0, 2.7], [0.0, 5.0, 0.5], 0.0, 2.0, 2.0))
+    np.testing.assert_allclose(many, [7.0, 3.0, -0.3])
+    with pytest.raises(ValueError, match="expected"):
+        footprint_gaps(a, a)

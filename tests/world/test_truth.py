@@ -63,3 +63,41 @@ def test_runs_end_at_the_goal_without_collision(t_junction, single_lane):
     assert r.collisions == [] and np.isfinite(r.metrics["time_to_goal_s"])
     r = Simulation(single_lane, 0).run()
     assert r.collisions == [] and r.metrics["moc_m"] > 0.5
+
+
+def placed(scenario, **poses):
+    """A world of ``scenario`` with the named vehicles moved to ``(x, y, heading)`` (standing), the others far off."""
+    from cpod_common.world.kinematics import CarState
+
+    world = World(scenario, scenario.draw(0))
+    for k, vid in enumerate(world.ids):
+        world.states[vid] = CarState(*(poses.get(vid) or (500.0 + 50.0 * k, 500.0, 0.0)), 0.0)
+    return world
+
+
+def test_two_cars_side_by_side_at_a_crossing_are_a_near_miss_not_a_collision(t_junction):
+    ego, hidden = t_junction.vehicle("ego"), t_junction.vehicle("hidden")
+    assert ego.route != hidden.route
+    gap = 0.3  # [m] between their sides
+    world = placed(t_junction, ego=(0.0, 0.0, 0.0), hidden=(0.0, (ego.width + hidden.width) / 2 + gap, 0.0))
+    assert world.clearance("ego", "hidden") == pytest.approx(gap)
+    centres = (ego.width + hidden.width) / 2 + gap - (ego.length + hidden.length) / 2  # the old centre distance
+    assert centres < -1.0  # read as deep overlap
+    assert world.footprint_gaps("ego")["hidden"] == pytest.approx(gap)
+    # crossing: the hidden car's nose 0.5 m from the ego's flank
+    world = placed(t_junction, ego=(0.0, 0.0, np.pi / 2), hidden=(-ego.width / 2 - 0.5 - hidden.length / 2, 0.0, 0.0))
+    assert world.clearance("ego", "hidden") == pytest.approx(0.5)
+    assert world.clearance("hidden", "ego") == pytest.approx(0.5)
+
+
+def test_footprint_gaps_name_every_other_road_user_and_go_negative_in_contact(t_junction):
+    world = placed(t_junction, ego=(0.0, 0.0, 0.0), iov=(20.0, 0.0, 0.0), hidden=(1.0, 1.0, np.pi / 2))
+    gaps = world.footprint_gaps("ego")
+    assert set(gaps) == set(world.ids) - {"ego"}
+    ego, iov = t_junction.vehicle("ego"), t_junction.vehicle("iov")
+    assert gaps["iov"] == pytest.approx(20.0 - (ego.length + iov.length) / 2)
+    assert gaps["hidden"] < 0.0  # overlapping
+    world.step({})  # standing still, held controls: the contact is found
+    assert world.contacts == (("ego", "hidden"),) and world.ego_collided()
+    # along a shared route the clearance is still the route's bumper-to-bumper gap
+    assert world.clearance("ego", "iov") == pytest.approx(world.s["iov"] - world.s["ego"] - (ego.length + iov.length) / 2)
