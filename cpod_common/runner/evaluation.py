@@ -238,8 +238,9 @@ def run_in_process(scenario: "scenarios.Scenario", mode: str, seed: int, with_tr
         ticks["ego_speed_mps"].append(_r(w.states[s.ego].speed))
         ticks["iov_speed_mps"].append(_r(w.states[s.iov].speed) if s.iov else None)
         ticks["ego_acc_mps2"].append(_r(controls[s.ego].acc))
+        gaps = w.footprint_gaps(s.ego)
         for o in obstacles:
-            ticks[f"clearance_{o}_m"].append(_r(w.clearance(s.ego, o)))
+            ticks[f"clearance_{o}_m"].append(_r(gaps[o]))  # footprint to footprint
 
     result = sim.run(on_tick if with_trace else None)
     metrics = {**result.metrics, "end_reason": result.end_reason}

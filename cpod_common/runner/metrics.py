@@ -1,4 +1,4 @@
-"""Run metrics (paper §V-B): braking and minimal obstacle clearance, collisions, time to goal, ACTIVE share.
+"""Run metrics (paper §V-B): braking and minimal obstacle clearance, the hazard's clearance, collisions, progress.
 
 A :class:`RunRecorder` is fed once per tick by the engine (the in-process Simulation or the world service) and
 turns the run into a summary, with its :class:`~cpod_common.runner.situation.SituationAudit`. The definitions:
@@ -14,7 +14,11 @@ turns the run into a summary, with its :class:`~cpod_common.runner.situation.Sit
   starts braking (released by an ACCELERATE, or followed by more than ``PAUSE_S`` without a DECELERATE) is
   unrelated and does not count. NaN when the IOV has no such event, or the ego never brakes after it. For a planning ego DECELERATE is its decision (not what its speed
   governor does); for a driver-model ego, a command under -0.5 m/s².
-- **time to goal**: simulated time until the ego reaches its goal [s]; NaN if it does not.
+- **hazard clearance** and **hazard BOC**, footprint to footprint, to the hazards whether or not the IOV stops
+  for them, and the collision pairs: :mod:`cpod_common.runner.hazard_clearance`.
+- **progress**: **time to goal**, simulated time until the ego reaches its goal [s], NaN if it does not;
+  **distance**, the ego's arc length along its route from its start to the run's end [m]; **mean speed**,
+  that distance over the run's simulated time [m/s]. Caution has a price, and these show it.
 
 The clearance of a step is the gap after it: the gap at a decision is the one 0.1 s after it is taken.
 """
@@ -23,7 +27,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Iterable
 
+from .hazard_clearance import FootprintLog
 from .situation import SituationAudit
 
 DECELERATE_BELOW = -0.5  # a driver-model ego's command under this counts as DECELERATE [m/s²]
@@ -72,7 +78,9 @@ class RunRecorder:
     iov: str | None
     obstacles: tuple[str, ...]
     dt: float
+    hazards: tuple[str, ...] | None = None  # the road users the audit chooses its obstacle from; None: obstacles
     audit: SituationAudit = field(init=False)
+    footprints: FootprintLog = field(init=False)
     moc: float = math.inf
     goal_tick: int | None = None
     active_steps: int = 0
@@ -84,14 +92,20 @@ class RunRecorder:
     releasing: list[bool] = field(default_factory=list)
     standing: list[bool] = field(default_factory=list)
     clearance: list[float | None] = field(default_factory=list)
+    start_s: float = math.nan  # the ego's arc length along its route at tick 0 [m]
+    last_s: float = math.nan  # ... after the latest step [m]
 
     def __post_init__(self):
-        self.audit = SituationAudit(self.ego, self.iov, self.obstacles, self.dt)
+        self.hazards = tuple(self.obstacles if self.hazards is None else self.hazards)
+        self.audit = SituationAudit(self.ego, self.iov, self.hazards, self.dt)
+        self.footprints = FootprintLog(self.ego)
 
-    def start(self, iov_speed: float | None) -> None:
-        """The IOV's true speed at tick 0 (before any step)."""
+    def start(self, iov_speed: float | None, ego_s: float | None = None) -> None:
+        """The IOV's true speed [m/s] and the ego's arc length along its route [m] at tick 0 (before any step)."""
         if iov_speed is not None:
             self.audit.observe_iov_speed(iov_speed)
+        if ego_s is not None:
+            self.start_s = self.last_s = float(ego_s)
 
     def observe_maps(self, tick: int, own_maps: dict) -> None:
         """Every vehicle's own local SensingMap of ``tick`` (``{vehicle: map}``), for the situation audit."""
@@ -124,10 +138,26 @@ class RunRecorder:
         if at_goal and self.goal_tick is None:
             self.goal_tick = tick
 
+    def observe_footprints(self, gaps: dict[str, float], ego_s: float,
+                           contacts: Iterable[tuple[str, str]] = ()) -> None:
+        """After each step: the footprint gap from the ego to every other road user [m] (``World.footprint_gaps``),
+        the ego's arc length along its route [m], and the pairs of road users in contact (``World.contacts``)."""
+        self.footprints.observe(gaps, contacts)
+        self.last_s = float(ego_s)
+
     def boc(self) -> float:
         event = self.audit.iov_event()
         return braking_clearance(None if event is None else event.onset_tick, self.braking, self.releasing,
                                  self.standing, self.clearance, self.dt)
+
+    def hazard_boc(self, hazard: str) -> float:
+        """The ego's footprint gap to ``hazard`` at the first DECELERATE of its braking episode that leads to it
+        (:mod:`cpod_common.runner.hazard_clearance`); NaN when nobody saw it or the ego never brakes after."""
+        onset = self.audit.first_by_iov.get(hazard) if self.iov is not None else None
+        if onset is None:
+            onset = self.audit.first_by_ego.get(hazard)
+        return braking_clearance(onset, self.braking, self.releasing, self.standing,
+                                 self.footprints.series(hazard, len(self.braking)), self.dt)
 
     def end(self, world, goal_s: float, resolve_after_s: float | None) -> str | None:
         """Why the run ends now, or None: ``collision``, ``goal``, ``resolved`` (the ego has stood still behind
@@ -144,6 +174,10 @@ class RunRecorder:
         return None
 
     def summary(self, collisions: int) -> dict:
+        hazard = self.audit.obstacle()
+        by_hazard = {h: self.hazard_boc(h) for h in self.hazards}
+        distance = self.last_s - self.start_s
+        sim_s = len(self.braking) * self.dt
         return {
             "boc_m": self.boc(),
             "moc_m": self.moc if math.isfinite(self.moc) else math.nan,
@@ -151,5 +185,14 @@ class RunRecorder:
             "time_to_goal_s": self.goal_tick * self.dt if self.goal_tick is not None else math.nan,
             "active_share": self.active_steps / self.decision_steps if self.decision_steps else 0.0,
             "v2v_bytes": self.v2v_bytes,
+            "hazard": hazard,
+            "hazard_clearance_m": self.footprints.least(hazard) if hazard is not None else math.nan,
+            "hazard_boc_m": by_hazard.get(hazard, math.nan),
+            "hazard_boc_by_user_m": by_hazard,
+            "clearance_by_user_m": self.footprints.clearance_by_user(),
+            "distance_m": distance,
+            "mean_speed_mps": distance / sim_s if sim_s > 0 else math.nan,
+            "collision_pairs": self.footprints.collision_pairs(),
+            "collided_with": self.footprints.collided_with(),
             "situation": self.audit.summary(),
         }

@@ -46,6 +46,20 @@ def iov_of(scenario: Scenario) -> str | None:
     return next((v.id for v in scenario.vehicles if v.role == "iov"), None)
 
 
+def hazards_of(scenario: Scenario) -> tuple[str, ...]:
+    """The road users a run's hazard is chosen from: those marked ``hazard`` (by default the obstacles)."""
+    return tuple(v.id for v in scenario.vehicles if getattr(v, "hazard", v.role == "obstacle"))
+
+
+def recorder_for(scenario: Scenario, world: World) -> RunRecorder:
+    """The RunRecorder of a run of ``scenario`` (both engines), started on ``world`` at tick 0."""
+    ego, iov = scenario.ego.id, iov_of(scenario)
+    recorder = RunRecorder(ego, iov, tuple(v.id for v in scenario.vehicles if v.role == "obstacle"), scenario.sim.dt,
+                           hazards=hazards_of(scenario))
+    recorder.start(world.states[iov].speed if iov is not None else None, world.s[ego])
+    return recorder
+
+
 class Simulation:
     """Lockstep simulation of one trial; deterministic under the trial seed."""
 
@@ -63,9 +77,7 @@ class Simulation:
         self.iov = iov_of(scenario)
         ego_route = scenario.network.routes[scenario.ego.route]
         self.goal_s = ego_route.length - scenario.sim.goal_margin
-        self.recorder = RunRecorder(self.ego, self.iov, tuple(v.id for v in scenario.vehicles if v.role == "obstacle"),
-                                    scenario.sim.dt)
-        self.recorder.start(self.world.states[self.iov].speed if self.iov is not None else None)
+        self.recorder = recorder_for(scenario, self.world)
         self.decisions: list = []  # the ego's Decision messages, one per decision tick
 
     def _connected(self, vid: str) -> bool:
@@ -91,6 +103,7 @@ class Simulation:
                               (decision.a_acc, decision.a_cpod) if decision is not None else None,
                               new_decision, w.s[self.ego] >= self.goal_s, w.states[self.ego].speed,
                               w.states[self.iov].speed if self.iov is not None else None)
+        self.recorder.observe_footprints(w.footprint_gaps(self.ego), w.s[self.ego], w.contacts)
         return controls
 
     def _deliver(self, vid: str, frames: dict[str, SensorFrame]) -> dict[str, SensingMap]:

@@ -6,14 +6,19 @@ ego could foresee from the IOV's map. The audit reads the world's own local sens
 never what an agent believes:
 
 - per vehicle, the first time it is in the ego's own local map and in the IOV's local map;
-- the *obstacle*: the obstacle vehicle that the IOV saw first;
+- the *obstacle* (the run's hazard): among the hazards (by default the obstacle vehicles), the one the IOV saw
+  first;
 - the IOV's *event* for it, from the IOV's true speed: the first braking episode that ends after the IOV first
   saw the obstacle and takes at least :data:`EVENT_DROP_MPS` off its speed: the paper's "when the IOV is
   stopping for the coming obstacle vehicle" (§V-B), to which its BOC refers. Its start is the IOV's *braking
   onset*; its end (the IOV's lowest speed of the episode: standstill, or the slowest point of a yield) is the
   *event* time;
 - the *information lead*: the ego's own first sight of the obstacle minus the IOV's, infinite when the ego's
-  own sensors never saw it in the trial.
+  own sensors never saw it in the trial;
+- whether the IOV *reacts before the ego's own sight*: it has a braking episode taking at least
+  :data:`EVENT_DROP_MPS` off its speed whose onset lies at or after its own first sight of the obstacle and
+  before the ego's own first sight (or the ego never saw it). This is what the ego could learn only from the
+  IOV's map; when it is False, the IOV's own motion does not give the hazard away before the ego sees it.
 
 An onset before the IOV's first sight would mean the IOV brakes for something else (a lower speed limit, say)
 that runs into the event: the scenario would not pose the question cleanly, and a test checks that it does not
@@ -74,7 +79,7 @@ class SituationAudit:
 
     ego: str
     iov: str | None
-    obstacles: tuple[str, ...]
+    hazards: tuple[str, ...]  # the road users the obstacle is chosen from, in the scenario's order
     dt: float
     first_by_ego: dict[str, int] = field(default_factory=dict)  # vehicle -> first tick in the ego's own map
     first_by_iov: dict[str, int] = field(default_factory=dict)  # vehicle -> first tick in the IOV's own map
@@ -92,17 +97,29 @@ class SituationAudit:
         self.iov_speeds.append(float(speed))
 
     def obstacle(self) -> str | None:
-        """The obstacle vehicle the IOV saw first (ties in the scenario's order), else the first obstacle."""
-        seen = [(self.first_by_iov[o], i, o) for i, o in enumerate(self.obstacles) if o in self.first_by_iov]
+        """The hazard the IOV saw first (ties in the scenario's order), else the first hazard."""
+        seen = [(self.first_by_iov[o], i, o) for i, o in enumerate(self.hazards) if o in self.first_by_iov]
         if seen:
             return min(seen)[2]
-        return self.obstacles[0] if self.obstacles else None
+        return self.hazards[0] if self.hazards else None
 
     def iov_event(self) -> IovEvent | None:
         obstacle = self.obstacle()
         if self.iov is None or obstacle is None:
             return None
         return find_iov_event(self.iov_speeds, self.dt, self.first_by_iov.get(obstacle))
+
+    def iov_reacts_before_ego_sight(self) -> bool | None:
+        """Whether the IOV brakes (by EVENT_DROP_MPS or more) for the obstacle it saw before the ego's own sensors
+        see it (see the module docstring); None when the IOV never saw the obstacle."""
+        obstacle = self.obstacle()
+        iov_sight = self.first_by_iov.get(obstacle) if obstacle is not None and self.iov is not None else None
+        if iov_sight is None:
+            return None
+        ego_sight = self.first_by_ego.get(obstacle, math.inf)
+        v = self.iov_speeds
+        return any(iov_sight <= start < ego_sight and v[start] - v[end] >= EVENT_DROP_MPS
+                   for start, end in braking_episodes(v, self.dt))
 
     def summary(self) -> dict:
         """Times in seconds from the start; None where a thing never happened (the lead: inf if the ego's own
@@ -127,6 +144,7 @@ class SituationAudit:
             "iov_brake_onset_s": t(event.onset_tick) if event else None,
             "iov_event_s": t(event.event_tick) if event else None,
             "info_lead_s": lead,
+            "iov_reacts_before_ego_sight": self.iov_reacts_before_ego_sight(),
             "first_seen_by_ego_s": {v: t(k) for v, k in sorted(self.first_by_ego.items())},
             "first_seen_by_iov_s": {v: t(k) for v, k in sorted(self.first_by_iov.items())},
         }

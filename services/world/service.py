@@ -42,14 +42,13 @@ from cpod_common.runner.launcher import WORLD_UP, RunLog, finite_or_null
 from cpod_common.wire.liveliness import roster_of, token_key
 from cpod_common.wire.messages import (Control, Decision, LinkStats, MessageError, RunManifest, RxStats, Tick,
                                        UplinkStats, decode_as, encode)
-from cpod_common.runner.metrics import RunRecorder
 from cpod_common.wire.rejections import Rejections, attacks_seen, summary as rejected_summary
 from cpod_common.wire.roster import WORLD, members
 from cpod_common.runner.run_manifest import as_dict, describe, differences, manifest_of
 from cpod_common.runner.recording import (WorldRecording, add_recording_args, blueprint, close_recording, log_event,
                                    open_recording, recording_options, set_time)
 from cpod_common.world.sensing import visibility
-from cpod_common.runner.simulation import iov_of
+from cpod_common.runner.simulation import iov_of, recorder_for
 from cpod_common.wire.transport import (BRIDGE_ID, DEFAULT_ROUTER, EXIT_STARTUP, WAIT_REPORT_S, Inbox, ServiceParser,
                                         Startup, UsageError, add_clock_args, add_transport_args, close_session,
                                         declare_answer, declare_publisher, install_stop_signals, is_put, log, monotonic,
@@ -75,9 +74,7 @@ class WorldNode:
         self.ego = scenario.ego.id
         self.iov = iov_of(scenario)
         self.goal_s = scenario.network.routes[scenario.ego.route].length - scenario.sim.goal_margin
-        self.recorder = RunRecorder(self.ego, self.iov,
-                                    tuple(v.id for v in scenario.vehicles if v.role == "obstacle"), scenario.sim.dt)
-        self.recorder.start(self.world.states[self.iov].speed if self.iov is not None else None)
+        self.recorder = recorder_for(scenario, self.world)  # as the in-process Simulation's
         self.log = RunLog()
         self.sources = [v.id for v in scenario.vehicles if v.connected]
         self.inbox = Inbox()
@@ -411,6 +408,7 @@ class WorldNode:
                                   (force.a_acc, force.a_cpod) if force is not None else None,
                                   decision is not None, w.s[self.ego] >= self.goal_s, w.states[self.ego].speed,
                                   w.states[self.iov].speed if self.iov is not None else None)
+            self.recorder.observe_footprints(w.footprint_gaps(self.ego), w.s[self.ego], w.contacts)
             if not quiet and w.tick % per_second == 0:
                 print(run_console.line(w.t, w, w.ids, clearance, self.in_force), flush=True)
             if not lockstep:

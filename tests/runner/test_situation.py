@@ -60,3 +60,25 @@ def test_an_obstacle_the_ego_never_sees_has_an_infinite_lead_and_one_nobody_sees
     nobody = SituationAudit("ego", "iov", ("front",), DT)
     nobody.observe_maps(0, ["iov"], [])
     assert nobody.summary()["info_lead_s"] is None and nobody.summary()["iov_first_sight_s"] is None
+
+
+def reacts(speeds, iov_sight, ego_sight, ticks=80):
+    audit = SituationAudit("ego", "iov", ("hidden",), DT)
+    for k in range(ticks):
+        audit.observe_maps(k, ["hidden"] if ego_sight is not None and k >= ego_sight else [],
+                           ["hidden"] if iov_sight is not None and k >= iov_sight else [])
+    for v in speeds:
+        audit.observe_iov_speed(v)
+    return audit.summary()["iov_reacts_before_ego_sight"]
+
+
+def test_whether_the_iovs_motion_gives_the_hazard_away_before_the_ego_sees_it():
+    stops = ramp((22, 0.0), (20, -3.0), (38, 0.0))  # brakes from tick 22, 6 m/s off
+    assert reacts(stops, iov_sight=20, ego_sight=45) is True  # onset 22 in [20, 45)
+    assert reacts(stops, iov_sight=20, ego_sight=None) is True  # the ego never sees it
+    assert reacts(stops, iov_sight=22, ego_sight=45) is True  # an onset at the first sight counts
+    assert reacts(stops, iov_sight=20, ego_sight=22) is False  # the ego sees it as the IOV starts braking
+    assert reacts(stops, iov_sight=30, ego_sight=50) is False  # braking before its own sight: for something else
+    assert reacts(ramp((22, 0.0), (3, -3.0), (55, 0.0)), iov_sight=20, ego_sight=45) is False  # 0.9 m/s off: no event
+    assert reacts(ramp((80, 0.0)), iov_sight=20, ego_sight=45) is False  # it drives on
+    assert reacts(stops, iov_sight=None, ego_sight=45) is None  # the IOV never saw it
