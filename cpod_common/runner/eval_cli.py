@@ -63,9 +63,10 @@ def add_subcommands(subparsers) -> None:
     ev.set_defaults(handler=cmd_eval)
 
     rep = subparsers.add_parser("report", help="figures (PNG) of a `cpod eval` or `cpod sweep` folder; needs cpod[plots]",
-                                description="Draw the paper's Fig. 6 (BOC vs MOC, means with CIs), bytes per mode "
-                                            "and Fig. 5 (one trial's time series) next to an eval's data; the heat "
-                                            "maps of a sweep next to its data.")
+                                description="Draw the paper's Fig. 6 (BOC vs MOC, means with CIs), bytes per mode, "
+                                            "safety against progress (hazard clearance vs time to goal) and Fig. 5 "
+                                            "(one trial's time series) next to an eval's data; the heat maps of a "
+                                            "sweep next to its data.")
     rep.add_argument("dir", type=Path, help="a folder written by `cpod eval` or `cpod sweep`")
     rep.add_argument("--trial", type=_int("a non-negative integer", 0), default=0, help="the trial of Fig. 5")
     rep.add_argument("--mode", default="cpod", help="the mode of Fig. 5")
@@ -102,13 +103,32 @@ def _share(stat: dict) -> str:
 KB = 1000.0  # V2V bytes are shown in kB, in the table and in the paired lines alike
 
 
+# the columns of the pairs' tables: (metric, label, (digits, scale))
+PAIR_SAFETY = (("boc_m", "BOC [m]", (2, 1.0)), ("moc_m", "MOC [m]", (2, 1.0)),
+               ("hazard_clearance_m", "hazard clearance [m]", (2, 1.0)), ("hazard_boc_m", "hazard BOC [m]", (2, 1.0)),
+               ("ego_collision", "ego collision (share)", (2, 1.0)))
+PAIR_PROGRESS = (("time_to_goal_s", "time to goal [s]", (1, 1.0)), ("mean_speed_mps", "mean speed [m/s]", (2, 1.0)),
+                 ("distance_m", "distance [m]", (1, 1.0)), ("v2v_bytes", "V2V [kB/trial]", (1, KB)))
+
+
+def _pct(share) -> str:
+    return "" if share is None else f" ({100 * share:.0f}%)"
+
+
 def print_summary(summary: dict, out: Path) -> None:
+    """The per-mode tables (safety and bytes; the hazard and progress), the end reasons and the paired lines."""
     modes = summary["modes"]
     print(f"{'mode':6s} {'n':>4s}  {'BOC [m]':20s} {'MOC [m]':20s} {'collisions':18s} {'ACTIVE share':18s} "
           f"{'V2V [kB/trial]':22s} reached goal")
     for m, e in modes.items():
         print(f"{m:6s} {e['trials']:4d}  {_fmt(e['boc_m']):20s} {_fmt(e['moc_m']):20s} {_share(e['collision_share']):18s} "
               f"{_fmt(e['active_share']):18s} {_fmt(e['v2v_bytes'], 1, KB):22s} {e['reached_goal']}/{e['trials']}")
+    print(f"{'mode':6s} {'n':>4s}  {'hazard clearance [m]':22s} {'hazard BOC [m]':22s} {'time to goal [s]':22s} "
+          f"{'mean speed [m/s]':22s} {'distance [m]':22s} ego collisions")
+    for m, e in modes.items():
+        print(f"{m:6s} {e['trials']:4d}  {_fmt(e['hazard_clearance_m']):22s} {_fmt(e['hazard_boc_m']):22s} "
+              f"{_fmt(e['time_to_goal_s'], 1):22s} {_fmt(e['mean_speed_mps']):22s} {_fmt(e['distance_m'], 1):22s} "
+              f"{_share(e['ego_collision_share'])}")
     print(f"95% intervals: {summary['interval']}")
     for m, e in modes.items():
         others = {why: n for why, n in e["end_reasons"].items() if why != "goal"}
@@ -119,6 +139,15 @@ def print_summary(summary: dict, out: Path) -> None:
     for m, e in summary["paired_vs_reference"].items():
         print(f"{m} - {ref} (paired): BOC {_fmt(e['boc_m'], sign='+')} m, MOC {_fmt(e['moc_m'], sign='+')} m, "
               f"V2V {_fmt(e['v2v_bytes'], 1, KB, '+')} kB/trial")
+    pairs = summary.get("pairs", {})
+    if pairs:
+        print("pairs, first - second paired by trial (the first's mean as a share of the second's):")
+        for columns in (PAIR_SAFETY, PAIR_PROGRESS):
+            print(f"{'pair':10s}  " + " ".join(f"{label:28s}" for _, label, _ in columns).rstrip())
+            for name, p in pairs.items():
+                cells = [f"{_fmt(p['difference'][k], digits, scale, '+')}{_pct(p['share'].get(k))}"
+                         for k, _, (digits, scale) in columns]
+                print(f"{name:10s}  " + " ".join(f"{c:28s}" for c in cells).rstrip())
     print(f"results: {out / 'trials.csv'}, {out / 'summary.json'}")
 
 

@@ -12,14 +12,19 @@ Outputs, in the output folder:
 - ``trials.csv``: one row per (mode, trial), columns :data:`CSV_COLUMNS`, rows in the order of the modes as
   given, then by trial. Floats are written with ``repr`` (the shortest text that reads back to the same
   float, so the file is deterministic and exact); an undefined metric (NaN: no BOC, no time to goal) is an
-  empty field. No wall time is written, so the same arguments give a byte-identical file.
-- ``summary.json``: per mode, the mean and 95 % confidence interval (Student's t) of every metric over the
-  trials where it is defined, collision counts and bytes; per other mode, the paired difference
-  ``mode − reference`` (the reference is ``cpod`` when evaluated, else the first mode) of BOC, MOC and bytes,
-  over the trials where both are defined, with its 95 % CI; the arguments and the planner budget.
-- ``traces/<mode>-<trial>.json`` (in-process runs): per tick ``t``, the ego–IOV clearance, the ego's and the
-  IOV's speeds and the ego's acceleration command, and per decision ``a_acc``, ``a_cpod``, the IOV id and the
-  intention beliefs; floats rounded to 6 decimals. ``cpod report`` draws Fig. 5 from it. A distributed run
+  empty field; ``collided_with`` lists whom the ego touched (ids joined by ``;``), and
+  ``iov_reacts_before_ego_sight`` is 1, 0 or empty (the IOV never saw the hazard). No wall time is written,
+  so the same arguments give a byte-identical file.
+- ``summary.json``: per mode, the mean and 95 % interval (:mod:`cpod_common.runner.trial_statistics`) of every
+  metric over the trials where it is defined (BOC, MOC, hazard clearance and hazard BOC, time to goal, distance,
+  mean speed, ...), collision counts and bytes; per other mode, the paired difference ``mode − reference`` (the
+  reference is ``cpod`` when evaluated, else the first mode) of the paired metrics, over the trials where both
+  are defined, with its 95 % interval; ``pairs``: the same for each pair of
+  :data:`~cpod_common.runner.trial_statistics.PAIRS` evaluated, with the first's mean as a share of the second's;
+  the arguments and the planner budget.
+- ``traces/<mode>-<trial>.json`` (in-process runs): per tick ``t``, the ego–IOV clearance, the footprint gap to
+  every obstacle (``clearance_<id>_m``), the ego's and the IOV's speeds and the ego's acceleration command, and
+  per decision ``a_acc``, ``a_cpod``, the IOV id and the intention beliefs; floats rounded to 6 decimals. ``cpod report`` draws Fig. 5 from it. A distributed run
   writes none (the world service keeps no per-tick trace); ``cpod report`` then re-runs that one trial
   in-process, which makes the same decisions (the parity the service tests check).
 """
@@ -49,19 +54,20 @@ from ..planning.planner_config import load_scenario
 from ..world import scenarios
 from .launcher import finite_or_null
 from .service_agents import EGO_MODES, PLANNER_MODES
+from .trial_statistics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, CONFIDENCE, PAIRED_METRICS, PAIRS,  # noqa: F401
+                               bootstrap_mean, compare_modes, mean_ci, trial_value, wilson)
 
-CSV_COLUMNS = ("scenario", "mode", "trial", "seed", "boc_m", "moc_m", "collisions", "time_to_goal_s",
-               "active_share", "v2v_bytes", "end_reason", "obstacle", "ego_first_sight_s", "iov_first_sight_s",
-               "iov_brake_onset_s", "iov_event_s", "info_lead_s")
+CSV_COLUMNS = ("scenario", "mode", "trial", "seed", "boc_m", "moc_m", "hazard_clearance_m", "hazard_boc_m",
+               "collisions", "collided_with", "time_to_goal_s", "distance_m", "mean_speed_mps", "active_share",
+               "v2v_bytes", "end_reason", "obstacle", "hazard", "ego_first_sight_s", "iov_first_sight_s",
+               "iov_brake_onset_s", "iov_event_s", "info_lead_s", "iov_reacts_before_ego_sight")
 # the situation audit's columns (cpod_common.runner.situation): who could see the obstacle when, and the IOV's event
 AUDIT_COLUMNS = ("ego_first_sight_s", "iov_first_sight_s", "iov_brake_onset_s", "iov_event_s", "info_lead_s")
-TEXT_COLUMNS = ("scenario", "mode", "end_reason", "obstacle")
-METRICS = ("boc_m", "moc_m", "collisions", "time_to_goal_s", "active_share", "v2v_bytes")
-PAIRED_METRICS = ("boc_m", "moc_m", "v2v_bytes")
+TEXT_COLUMNS = ("scenario", "mode", "end_reason", "obstacle", "hazard", "collided_with")  # collided_with: ids;ids
+FLAG_COLUMNS = ("iov_reacts_before_ego_sight",)  # 1, 0, or empty (None: the IOV never saw the hazard)
+METRICS = ("boc_m", "moc_m", "hazard_clearance_m", "hazard_boc_m", "collisions", "time_to_goal_s", "distance_m",
+           "mean_speed_mps", "active_share", "v2v_bytes")
 DEFAULT_MODES = PLANNER_MODES
-CONFIDENCE = 0.95
-BOOTSTRAP_RESAMPLES = 9999
-BOOTSTRAP_SEED = 0  # the resampling's own seed: the same trials give the same intervals
 PROGRESS_EVERY_S = 5.0  # when stderr is no terminal: a progress line this often [s]
 END_REASONS = ("goal", "resolved", "collision", "time_limit")  # how a trial ends (RunRecorder.end)
 TRACE_DIGITS = 6
@@ -199,12 +205,17 @@ def _row(scenario: str, task: TrialTask, metrics: dict, end_reason: str) -> dict
     lead = situation.get("info_lead_s")
     if lead is None and situation.get("iov_first_sight_s") is not None:
         lead = math.inf  # the IOV saw the obstacle and the ego's own sensors never did (JSON has no inf)
+    reacts = situation.get("iov_reacts_before_ego_sight")
     return {"scenario": scenario, "mode": task.mode, "trial": task.trial, "seed": task.seed,
             "boc_m": num(metrics.get("boc_m")), "moc_m": num(metrics.get("moc_m")),
-            "collisions": int(metrics["collisions"]), "time_to_goal_s": num(metrics.get("time_to_goal_s")),
+            "hazard_clearance_m": num(metrics.get("hazard_clearance_m")), "hazard_boc_m": num(metrics.get("hazard_boc_m")),
+            "collisions": int(metrics["collisions"]), "collided_with": ";".join(metrics.get("collided_with") or ()),
+            "time_to_goal_s": num(metrics.get("time_to_goal_s")), "distance_m": num(metrics.get("distance_m")),
+            "mean_speed_mps": num(metrics.get("mean_speed_mps")),
             "active_share": num(metrics.get("active_share")), "v2v_bytes": int(metrics["v2v_bytes"]),
-            "end_reason": end_reason, "obstacle": situation.get("obstacle") or "",
-            **{k: num(situation.get(k)) for k in AUDIT_COLUMNS if k != "info_lead_s"}, "info_lead_s": num(lead)}
+            "end_reason": end_reason, "obstacle": situation.get("obstacle") or "", "hazard": metrics.get("hazard") or "",
+            **{k: num(situation.get(k)) for k in AUDIT_COLUMNS if k != "info_lead_s"}, "info_lead_s": num(lead),
+            "iov_reacts_before_ego_sight": None if reacts is None else int(bool(reacts))}
 
 
 def decision_record(d) -> dict:
@@ -451,7 +462,8 @@ def evaluate(cfg: EvalConfig, progress: bool = False, progress_every_s: float = 
     return summary
 
 
-EVAL_FILES = ("trials.csv", "summary.json", "fig6_boc_moc.png", "bytes_per_mode.png")  # and fig5_*.png
+EVAL_FILES = ("trials.csv", "summary.json", "fig6_boc_moc.png", "bytes_per_mode.png",
+              "safety_progress.png")  # and fig5_*.png; cpod report's figures
 EVAL_FOLDERS = ("traces", "runs")
 
 
@@ -473,6 +485,9 @@ def trace_json(trace: dict) -> str:
 
 # ------------------------------------------------------------------------------------------ CSV
 def fmt_cell(v) -> str:
+    """A CSV cell: floats by ``repr``, NaN and None (an undefined flag) empty."""
+    if v is None:
+        return ""
     if isinstance(v, float):
         return "" if math.isnan(v) else repr(v)
     return str(v)
@@ -491,9 +506,20 @@ INT_COLUMNS = ("trial", "seed", "collisions", "v2v_bytes")
 
 
 def typed_row(r: dict) -> dict:
-    """A trials.csv row read as text, typed back (NaN for empty floats); KeyError or ValueError when it is not."""
-    return {k: (r[k] if k in TEXT_COLUMNS else int(r[k]) if k in INT_COLUMNS
-                else float(r[k]) if r[k] != "" else math.nan) for k in CSV_COLUMNS}
+    """A trials.csv row read as text, typed back (NaN for empty floats, None for an empty flag); KeyError or
+    ValueError when it is not."""
+    def typed(k, text):
+        if k in TEXT_COLUMNS:
+            return text
+        if k in INT_COLUMNS:
+            return int(text)
+        if k in FLAG_COLUMNS:
+            if text not in ("", "0", "1"):
+                raise ValueError(f"{k}: expected 1, 0 or empty, got {text!r}")
+            return None if text == "" else int(text)
+        return float(text) if text != "" else math.nan
+
+    return {k: typed(k, r[k]) for k in CSV_COLUMNS}
 
 
 def read_csv(path: Path) -> list[dict]:
@@ -503,32 +529,6 @@ def read_csv(path: Path) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------------------ statistics
-def _mean_and(values: Iterable[float], interval: Callable) -> dict:
-    """Mean, sample std and ``interval(x, mean, std) -> (low, high)`` over the finite values (NaNs left out);
-    no interval for fewer than two values."""
-    x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
-    n = len(x)
-    if n == 0:
-        return {"n": 0, "mean": None, "std": None, "ci": [None, None]}
-    mean = float(x.mean())
-    if n == 1:
-        return {"n": 1, "mean": mean, "std": None, "ci": [None, None]}
-    std = float(x.std(ddof=1))
-    lo, hi = interval(x, mean, std)
-    return {"n": n, "mean": mean, "std": std, "ci": [lo, hi]}
-
-
-def mean_ci(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
-    """Mean, sample std and the two-sided Student's t interval (benchmarks.planner's paired differences)."""
-    from scipy import stats
-
-    def t(x, mean, std):
-        half = float(stats.t.ppf(0.5 + confidence / 2, len(x) - 1)) * std / math.sqrt(len(x))
-        return mean - half, mean + half
-
-    return _mean_and(values, t)
-
-
 def situation_summary(rows: list[dict]) -> dict:
     """The audit over a mode's trials: in how many the IOV saw the obstacle and had an event for it, and the
     information lead (the ego's own first sight minus the IOV's; "never" where the ego never saw it)."""
@@ -539,40 +539,10 @@ def situation_summary(rows: list[dict]) -> dict:
 
     return {"iov_saw_obstacle": len(leads),
             "iov_event": sum(math.isfinite(r.get("iov_event_s", math.nan)) for r in rows),
+            "iov_reacts_before_ego_sight": sum(r.get("iov_reacts_before_ego_sight") == 1 for r in rows),
             "info_lead_s_median": seconds(float(np.median(leads))) if leads else None,
             "info_lead_s_min": seconds(min(leads)) if leads else None,
             "info_lead_at_least_1_5_s": sum(x >= 1.5 for x in leads)}
-
-
-def bootstrap_mean(values: Iterable[float], confidence: float = CONFIDENCE) -> dict:
-    """Mean, sample std and a BCa bootstrap interval of the mean, resampled from BOOTSTRAP_SEED.
-
-    Unlike Student's t, the interval stays within what the trials can average to: a share within [0, 1],
-    bytes at least 0 (a t-interval gave ACTIVE shares of [-0.44, 1.51])."""
-    from scipy import stats
-
-    def resampled(x, mean, std):
-        if np.ptp(x) == 0.0:  # every trial the same: nothing to resample
-            return mean, mean
-        for method in ("BCa", "percentile"):  # BCa degenerates on a few distinct values: then percentiles
-            ci = stats.bootstrap((x,), np.mean, confidence_level=confidence, n_resamples=BOOTSTRAP_RESAMPLES,
-                                 method=method, rng=np.random.default_rng(BOOTSTRAP_SEED)).confidence_interval
-            lo, hi = float(ci.low), float(ci.high)
-            if math.isfinite(lo) and math.isfinite(hi):
-                break
-        return max(lo, float(x.min())), min(hi, float(x.max()))
-
-    return _mean_and(values, resampled)
-
-
-def wilson(k: int, n: int, confidence: float = CONFIDENCE) -> dict:
-    """A share of trials (k of n) with its Wilson score interval, which stays within [0, 1]."""
-    from scipy import stats
-
-    if n == 0:
-        return {"k": 0, "n": 0, "share": None, "ci": [None, None]}
-    ci = stats.binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
-    return {"k": int(k), "n": int(n), "share": k / n, "ci": [float(ci.low), float(ci.high)]}
 
 
 def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
@@ -583,12 +553,15 @@ def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
         rs = by[m]
         entry = {"trials": len(rs)}
         for k in METRICS:
-            entry[k] = bootstrap_mean(float(r[k]) for r in rs)
+            entry[k] = bootstrap_mean(trial_value(r, k) for r in rs)
         entry["collision_trials"] = sum(r["collisions"] > 0 for r in rs)
         entry["collisions_total"] = sum(r["collisions"] for r in rs)
         entry["collision_share"] = wilson(entry["collision_trials"], len(rs))
+        entry["ego_collision_trials"] = int(sum(trial_value(r, "ego_collision") for r in rs))
+        entry["ego_collision_share"] = wilson(entry["ego_collision_trials"], len(rs))
         entry["v2v_bytes_total"] = sum(r["v2v_bytes"] for r in rs)
         entry["boc_defined"] = sum(math.isfinite(r["boc_m"]) for r in rs)
+        entry["hazard_boc_defined"] = sum(math.isfinite(trial_value(r, "hazard_boc_m")) for r in rs)
         entry["reached_goal"] = sum(math.isfinite(r["time_to_goal_s"]) for r in rs)
         entry["goal_share"] = wilson(entry["reached_goal"], len(rs))
         reasons = [r.get("end_reason") or "unknown" for r in rs]
@@ -597,21 +570,18 @@ def summarize(rows: list[dict], modes: Iterable[str]) -> dict:
         entry["situation"] = situation_summary(rs)
         per_mode[m] = entry
     ref = "cpod" if "cpod" in modes else modes[0]
-    paired = {}
-    ref_by_trial = {r["trial"]: r for r in by[ref]}
-    for m in modes:
-        if m == ref:
-            continue
-        entry = {}
-        for k in PAIRED_METRICS:
-            diffs = [float(r[k]) - float(ref_by_trial[r["trial"]][k]) for r in by[m] if r["trial"] in ref_by_trial]
-            entry[k] = bootstrap_mean(diffs)
-        paired[m] = entry
+    paired = {m: compare_modes(by[m], by[ref], shares=())["difference"] for m in modes if m != ref}
+    pairs = {f"{a}-{b}": {"first": a, "second": b, **compare_modes(by[a], by[b])}
+             for a, b in PAIRS if a in by and b in by}
     return {"confidence": CONFIDENCE,
             "interval": f"BCa bootstrap of the mean ({BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}) over "
                         f"the trials where the metric is defined; shares of trials (collisions, goal): Wilson",
             "reference": ref, "difference": f"mode - {ref}, paired by trial", "modes": per_mode,
-            "paired_vs_reference": paired}
+            "paired_vs_reference": paired,
+            "pairs_note": "per pair first-second: the paired difference first - second of each metric, and the "
+                          "first's mean as a share of the second's, over the trials where both are defined; "
+                          "ego_collision is 1 for a trial in which the ego touched another road user",
+            "pairs": pairs}
 
 
 def default_jobs() -> int:

@@ -98,7 +98,7 @@ class RunLog:
         m = dict(metrics)
         m.pop("collisions", None)
         return {"scenario": scenario, "mode": mode, "seed": seed, "ticks": ticks, "collisions": len(collisions),
-                "collision_pairs": [list(c) for c in collisions], **m,
+                "contacts": [list(c) for c in collisions], **m,  # the metrics' collision_pairs: distinct "a-b"
                 "v2v_bytes_bridge": v2v_bytes_bridge, "v2v_bytes_ego": v2v_bytes_ego,
                 "late": [list(x) for x in late], "controls_digest": self.controls_digest,
                 "end_reason": end_reason, "partial": partial, "ticks_done": ticks, "events": list(events or []),

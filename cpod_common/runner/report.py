@@ -2,6 +2,8 @@
 
 - ``fig6_boc_moc.png``: (a) BOC against MOC per trial and mode, (b) per-mode means with 95 % CIs (paper Fig. 6);
 - ``bytes_per_mode.png``: V2V bytes per trial, mean per mode with its 95 % CI;
+- ``safety_progress.png``: safety against progress: per mode, the hazard clearance (mean, 95 % CI) against the
+  time to goal (or the mean speed, when no trial reached the goal), over the trials themselves;
 - ``fig5_<mode>-<trial>.png``: one trial's time series (paper Fig. 5): (a) obstacle clearance, (b) the
   acceleration decision with the ego's and the IOV's speeds, (c) the CPoD decision with the IOV's NORMAL
   belief, (d) the hidden vehicle's intention belief.
@@ -26,6 +28,9 @@ INTENTION_COLORS = ("#56b4e9", "#8c564b", "#e6c700", "#9467bd")  # the paper's s
 ACC_LEVEL = {"DECELERATE": -1, "CONSTANT": 0, "ACCELERATE": 1}
 MODE_COLORS = {"cpod": "#1f77b4", "cpwo": "#d62728", "cpw": "#2ca02c", "rule": "#ff7f0e"}
 MODE_MARKERS = {"cpod": "o", "cpwo": "s", "cpw": "^", "rule": "D"}
+
+
+SAFETY_PROGRESS = "safety_progress.png"
 
 
 class ReportError(RuntimeError):
@@ -62,9 +67,9 @@ def _load(folder: Path) -> tuple[list[dict], dict]:
 
 # what the report reads of summary.json and of a trace (a missing or mistyped one is named, not a KeyError)
 SUMMARY_SHAPE = {"modes": dict, "args": dict, "args.modes": list, "args.seed": int, "args.trials": int}
-MODE_SHAPE = {"boc_m": dict, "boc_m.mean": (float, int, type(None)), "boc_m.ci": list, "moc_m": dict,
-              "moc_m.mean": (float, int, type(None)), "moc_m.ci": list, "v2v_bytes": dict,
-              "v2v_bytes.mean": (float, int, type(None)), "v2v_bytes.ci": list}
+MODE_SHAPE = {f"{k}{part}": kind for k in ("boc_m", "moc_m", "v2v_bytes", "hazard_clearance_m", "time_to_goal_s",
+                                            "mean_speed_mps")
+              for part, kind in (("", dict), (".mean", (float, int, type(None))), (".ci", list))}
 TRACE_SHAPE = {"mode": str, "seed": int, "ticks": dict, "ticks.t": list, "ticks.clearance_m": list,
                "ticks.ego_speed_mps": list, "ticks.iov_speed_mps": list, "decisions": list, "metrics": dict}
 
@@ -151,6 +156,38 @@ def bytes_fig(plt, rows: list[dict], summary: dict, path: Path) -> Path:
     ax.set_ylabel("V2V bytes received by the ego per trial [kB]")
     ax.set_title("V2V traffic per mode (mean, 95% CI)")
     ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def safety_progress_fig(plt, rows: list[dict], summary: dict, path: Path) -> Path:
+    """Hazard clearance against time to goal per mode (mean, 95 % CI), the trials behind; against mean speed
+    when no trial reached the goal (time to goal is then undefined everywhere)."""
+    modes = list(summary["modes"])
+    by_goal = any(math.isfinite(r["time_to_goal_s"]) for r in rows)
+    key, label = (("time_to_goal_s", "time to goal [s] (trials that reached it)") if by_goal else
+                  ("mean_speed_mps", "mean speed [m/s] (no trial reached the goal)"))
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for k, m in enumerate(modes):
+        rs = [r for r in rows if r["mode"] == m and math.isfinite(r[key]) and math.isfinite(r["hazard_clearance_m"])]
+        ax.scatter([r[key] for r in rs], [r["hazard_clearance_m"] for r in rs], s=14, alpha=0.35,
+                   color=_color(m, k), marker=MODE_MARKERS.get(m, "o"))
+        e = summary["modes"][m]
+        x, xerr = _errbar(e[key])
+        y, yerr = _errbar(e["hazard_clearance_m"])
+        ax.errorbar([x], [y], xerr=xerr, yerr=yerr, fmt=MODE_MARKERS.get(m, "o"), color=_color(m, k), capsize=4,
+                    markersize=8, label=f"{m.upper()} (n={len(rs)})")
+    lows = [r["hazard_clearance_m"] for r in rows if math.isfinite(r["hazard_clearance_m"])]
+    if lows and min(lows) < 1.0:  # near or below 0 the footprints met: show where; else it squeezes the spread
+        ax.axhline(0.0, color="tab:red", lw=0.8, ls=":", label="footprints touch")
+    ax.set_xlabel(label)
+    ax.set_ylabel("hazard clearance: least footprint gap [m]")
+    hazards = sorted({r["hazard"] for r in rows if r["hazard"]})
+    ax.set_title(f"safety against progress (hazard {', '.join(hazards) or 'none'}; mean, 95% CI)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -258,6 +295,8 @@ def report(folder: Path, trial: int = 0, mode: str = "cpod") -> list[Path]:
     out = []
     for draw, data_file in ((lambda: fig6(plt, rows, summary, folder / "fig6_boc_moc.png"), folder / "summary.json"),
                             (lambda: bytes_fig(plt, rows, summary, folder / "bytes_per_mode.png"), folder / "summary.json"),
+                            (lambda: safety_progress_fig(plt, rows, summary, folder / SAFETY_PROGRESS),
+                             folder / "summary.json"),
                             (lambda: fig5(plt, trace, folder / f"fig5_{mode}-{trial}.png"), trace_path)):
         try:
             out.append(draw())

@@ -14,11 +14,14 @@ Files, in the output folder:
 - ``journal.csv``: every finished trial's row (``point`` then the columns of trials.csv), appended as its result
   comes back, in the order they finish; what ``--resume`` reads, so finished trials are not run again.
 - ``trials.csv``: the same rows in order (point, mode as given, trial), with the point's settings as columns.
-- ``points.csv``: per point and mode, the means and 95 % intervals of BOC, MOC, bytes and the ACTIVE share
-  (BCa bootstrap), the collision share (Wilson), and the situation audit: trials where the IOV had its event,
-  the median and least information lead (``inf``: the ego's own sensors never saw the obstacle).
+- ``points.csv``: per point and mode, the means and 95 % intervals of BOC, MOC, hazard clearance and hazard BOC,
+  bytes, the ACTIVE share, time to goal, mean speed and distance (BCa bootstrap), the collision share (Wilson),
+  and the situation audit: trials where the IOV had its event, the median and least information lead (``inf``:
+  the ego's own sensors never saw the obstacle).
 - ``pairs.csv``: per point and pair (cpw − cpwo: does sharing help here? cpod − cpw: does on-demand keep up?
-  cpod − cpwo), the paired differences of BOC, MOC and bytes over the trials, with their 95 % intervals.
+  cpod − cpwo), the paired differences over the trials, with their 95 % intervals, of the metrics ``cpod eval``
+  pairs (:data:`~cpod_common.runner.trial_statistics.PAIRED_METRICS`: BOC, MOC, the hazard's, progress, an ego
+  collision, bytes).
 
 Floats are written with ``repr`` and nothing depends on the order results arrive in, so the same arguments give
 byte-identical CSVs whatever ran them. ``cpod report DIR`` draws the heat maps (:mod:`cpod_common.runner.sweep_report`).
@@ -37,15 +40,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..world import scenarios
-from .evaluation import (CSV_COLUMNS, EvalError, Progress, TrialTask, bootstrap_mean, check_counts,
-                         check_occlusion, fmt_cell, planner_budget, run_task, run_tasks, summarize, typed_row)
+from .evaluation import (CSV_COLUMNS, EvalError, Progress, TrialTask, check_counts, check_occlusion, fmt_cell,
+                         planner_budget, run_task, run_tasks, summarize, typed_row)
+from .trial_statistics import PAIRED_METRICS, bootstrap_mean, paired_values
 from .service_agents import PLANNER_MODES
 from .sweep_grid import Grid, SweepError, build_grid, point_scenario
 
 SWEEP_MODES = ("cpod", "cpwo", "cpw")  # the three the heat maps compare
 PAIRS = (("cpw", "cpwo"), ("cpod", "cpw"), ("cpod", "cpwo"))  # (a, b): a − b, where both are swept
-PAIR_METRICS = ("boc_m", "moc_m", "v2v_bytes")
-POINT_STATS = ("boc_m", "moc_m", "v2v_bytes", "active_share", "time_to_goal_s")
+PAIR_METRICS = PAIRED_METRICS  # those of cpod eval's summary.json
 JOURNAL_COLUMNS = ("point",) + CSV_COLUMNS
 SWEEP_FILES = ("sweep.json", "journal.csv", "trials.csv", "points.csv", "pairs.csv")
 SWEEP_KIND = "cpod sweep"
@@ -320,9 +323,12 @@ def _num(x) -> float:
 
 
 POINT_COLUMNS = ("mode", "trials", "boc_m", "boc_m_lo", "boc_m_hi", "boc_defined", "moc_m", "moc_m_lo", "moc_m_hi",
-                 "collision_trials", "collision_share", "collision_share_lo", "collision_share_hi",
+                 "hazard_clearance_m", "hazard_clearance_m_lo", "hazard_clearance_m_hi",
+                 "hazard_boc_m", "hazard_boc_m_lo", "hazard_boc_m_hi", "hazard_boc_defined",
+                 "collision_trials", "collision_share", "collision_share_lo", "collision_share_hi", "ego_collision_trials",
                  "v2v_bytes", "v2v_bytes_lo", "v2v_bytes_hi", "active_share", "active_share_lo", "active_share_hi",
                  "time_to_goal_s", "time_to_goal_s_lo", "time_to_goal_s_hi", "reached_goal",
+                 "mean_speed_mps", "mean_speed_mps_lo", "mean_speed_mps_hi", "distance_m", "distance_m_lo", "distance_m_hi",
                  "iov_event_trials", "info_lead_s_median", "info_lead_s_min")
 
 
@@ -335,22 +341,23 @@ def point_cells(mode: str, e: dict) -> list:
         return math.nan if x is None else math.inf if x == "never" else float(x)
 
     return [mode, e["trials"], *_interval(e["boc_m"]), e["boc_defined"], *_interval(e["moc_m"]),
+            *_interval(e["hazard_clearance_m"]), *_interval(e["hazard_boc_m"]), e["hazard_boc_defined"],
             e["collision_trials"], _num(share["share"]), _num(share["ci"][0]), _num(share["ci"][1]),
+            e["ego_collision_trials"],
             *_interval(e["v2v_bytes"]), *_interval(e["active_share"]), *_interval(e["time_to_goal_s"]),
-            e["reached_goal"], s["iov_event"], seconds(s["info_lead_s_median"]), seconds(s["info_lead_s_min"])]
+            e["reached_goal"], *_interval(e["mean_speed_mps"]), *_interval(e["distance_m"]),
+            s["iov_event"], seconds(s["info_lead_s_median"]), seconds(s["info_lead_s_min"])]
 
 
-PAIR_COLUMNS = ("pair", "boc_m_diff", "boc_m_diff_lo", "boc_m_diff_hi", "boc_m_n", "moc_m_diff", "moc_m_diff_lo",
-                "moc_m_diff_hi", "moc_m_n", "v2v_bytes_diff", "v2v_bytes_diff_lo", "v2v_bytes_diff_hi", "v2v_bytes_n")
+PAIR_COLUMNS = ("pair",) + tuple(f"{k}{end}" for k in PAIR_METRICS for end in ("_diff", "_diff_lo", "_diff_hi", "_n"))
 
 
 def pair_cells(a: str, b: str, rows: list[dict]) -> list:
     """One pairs.csv row's cells after the point's own: ``a − b`` paired by trial, over the trials where both
     are defined (BOC is undefined where the ego never braked into the IOV's event)."""
-    by = {m: {r["trial"]: r for r in rows if r["mode"] == m} for m in (a, b)}
+    first, second = ([r for r in rows if r["mode"] == m] for m in (a, b))
     cells = [f"{a}-{b}"]
     for k in PAIR_METRICS:
-        diffs = [float(r[k]) - float(by[b][t][k]) for t, r in sorted(by[a].items()) if t in by[b]]
-        stat = bootstrap_mean(diffs)
+        stat = bootstrap_mean(x - y for x, y in paired_values(first, second, k))
         cells += [*_interval(stat), stat["n"]]
     return cells

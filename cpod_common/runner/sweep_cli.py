@@ -65,13 +65,16 @@ def _diff(text: str) -> str:
 def print_summary(out: Path, run) -> None:
     import csv
 
+    from .sweep import PAIR_COLUMNS
+
     with open(out / "pairs.csv", newline="") as f:
         pairs = list(csv.DictReader(f))
     for r in pairs:
-        keys = [k for k in r if k not in ("point", "pair") and not k.startswith(("boc_", "moc_", "v2v_"))]
+        keys = [k for k in r if k != "point" and k not in PAIR_COLUMNS]  # the point's settings
         where = ", ".join(f"{k.rsplit('.', 1)[-1] if len(keys) > 2 else k}={float(r[k]):g}" for k in keys)
         print(f"point {r['point']:>3s} {where}: {r['pair']:9s} BOC {_diff(r['boc_m_diff'])} m "
-              f"[{_diff(r['boc_m_diff_lo'])}, {_diff(r['boc_m_diff_hi'])}], MOC {_diff(r['moc_m_diff'])} m")
+              f"[{_diff(r['boc_m_diff_lo'])}, {_diff(r['boc_m_diff_hi'])}], MOC {_diff(r['moc_m_diff'])} m, "
+              f"hazard clearance {_diff(r['hazard_clearance_m_diff'])} m, time to goal {_diff(r['time_to_goal_s_diff'])} s")
     rate = run.trials_run / run.wall_s if run.wall_s > 0 else math.nan
     print(f"sweep: {run.points} points, {run.trials_total} trials ({run.trials_run} run now in {run.wall_s:.1f} s: "
           f"{rate:.2f} trials/s)")

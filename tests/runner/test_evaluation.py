@@ -70,8 +70,15 @@ def test_the_printed_table_uses_kilobytes_and_bounded_intervals(three_trials):
     out = (three_trials / "stdout.txt").read_text()
     header, *rows = out.splitlines()[:5]
     assert "V2V [kB/trial]" in header and "reached goal" in header
+    hazard_header, *hazard_rows = out.splitlines()[5:10]
+    assert "hazard clearance [m]" in hazard_header and "time to goal [s]" in hazard_header
+    assert "mean speed [m/s]" in hazard_header and [r.split()[0] for r in hazard_rows] == list(MODES)
     paired = [line for line in out.splitlines() if "(paired)" in line]
     assert len(paired) == 3 and all(line.endswith("kB/trial") for line in paired)
+    names = ["cpw-cpwo", "cpod-cpw", "cpod-cpwo", "cpod-rule"]
+    pairs = [line.split()[0] for line in out.splitlines() if line.split()[:1] and line.split()[0] in names]
+    assert pairs == names * 2  # the safety table, then the progress table
+    assert max(len(line) for line in out.splitlines() if not line.startswith(("95%", "results:"))) <= 160
     s = json.loads((three_trials / "summary.json").read_text())
     for m, e in s["modes"].items():
         assert 0.0 <= e["active_share"]["ci"][0] <= e["active_share"]["mean"] <= e["active_share"]["ci"][1] <= 1.0
@@ -102,6 +109,12 @@ def test_csv_rows_columns_and_order(three_trials):
         assert r["obstacle"] == "hidden" and r["end_reason"] == "time_limit"
         assert 4.0 <= r["iov_first_sight_s"] <= r["iov_brake_onset_s"] < 9.0
         assert r["info_lead_s"] >= 1.5 and (math.isnan(r["ego_first_sight_s"]) or r["ego_first_sight_s"] > 5.5)
+        # the IOV brakes for the main-road vehicle before the ego's own sensors see it
+        assert r["iov_reacts_before_ego_sight"] == 1
+        # no goal within 9 s, yet the progress is measured; the hazard is measured footprint to footprint
+        assert r["hazard"] == "hidden" and r["collided_with"] == "" and math.isnan(r["time_to_goal_s"])
+        assert 10.0 < r["distance_m"] and r["mean_speed_mps"] == pytest.approx(r["distance_m"] / 9.0)
+        assert 0.0 < r["hazard_clearance_m"] < 100.0
 
 
 def test_summary_statistics(three_trials):
@@ -123,6 +136,17 @@ def test_summary_statistics(three_trials):
     ref = {r["trial"]: r for r in rows if r["mode"] == "cpod"}
     diffs = [r["v2v_bytes"] - ref[r["trial"]]["v2v_bytes"] for r in rows if r["mode"] == "cpwo"]
     assert s["paired_vs_reference"]["cpwo"]["v2v_bytes"]["mean"] == pytest.approx(sum(diffs) / 3)
+    # the pairs: cpod's bytes as a share of cpw's, and the paired difference of the hazard clearance
+    assert list(s["pairs"]) == ["cpw-cpwo", "cpod-cpw", "cpod-cpwo", "cpod-rule"]
+    cpw = {r["trial"]: r for r in rows if r["mode"] == "cpw"}
+    pair = s["pairs"]["cpod-cpw"]
+    assert pair["share"]["v2v_bytes"] == pytest.approx(sum(r["v2v_bytes"] for r in ref.values())
+                                                       / sum(r["v2v_bytes"] for r in cpw.values()))
+    assert pair["difference"]["hazard_clearance_m"]["mean"] == pytest.approx(
+        sum(ref[i]["hazard_clearance_m"] - cpw[i]["hazard_clearance_m"] for i in range(3)) / 3)
+    for m in MODES:
+        assert s["modes"][m]["hazard_clearance_m"]["n"] == 3 and s["modes"][m]["mean_speed_mps"]["n"] == 3
+        assert s["modes"][m]["time_to_goal_s"]["n"] == 0 and s["modes"][m]["situation"]["iov_reacts_before_ego_sight"] == 3
 
 
 def test_mean_ci_and_paired_nan():
@@ -139,6 +163,46 @@ def test_mean_ci_and_paired_nan():
     s = summarize(rows, ["cpod", "cpwo"])
     assert s["paired_vs_reference"]["cpwo"]["boc_m"] == {"n": 1, "mean": 2.0, "std": None, "ci": [None, None]}
     assert s["paired_vs_reference"]["cpwo"]["moc_m"]["mean"] == pytest.approx(0.5)
+
+
+def test_pairs_of_modes_and_the_ego_collision_indicator_on_hand_built_rows():
+    row = dict(scenario="x", collisions=0, active_share=0.0, seed=0, end_reason="time_limit", boc_m=math.nan,
+               moc_m=1.0, hazard_boc_m=math.nan, distance_m=50.0, mean_speed_mps=5.0, collided_with="", v2v_bytes=0)
+    rows = [{**row, "mode": "cpw", "trial": 0, "hazard_clearance_m": 2.0, "time_to_goal_s": 20.0, "v2v_bytes": 400},
+            {**row, "mode": "cpw", "trial": 1, "hazard_clearance_m": 4.0, "time_to_goal_s": math.nan, "v2v_bytes": 600},
+            {**row, "mode": "cpod", "trial": 0, "hazard_clearance_m": 1.0, "time_to_goal_s": 22.0, "v2v_bytes": 100},
+            {**row, "mode": "cpod", "trial": 1, "hazard_clearance_m": -0.5, "time_to_goal_s": math.nan,
+             "collided_with": "hidden", "collisions": 1, "v2v_bytes": 150}]
+    s = summarize(rows, ["cpod", "cpw"])
+    assert list(s["pairs"]) == ["cpod-cpw"]  # the only pair of the four with both modes evaluated
+    p = s["pairs"]["cpod-cpw"]
+    assert (p["first"], p["second"]) == ("cpod", "cpw")
+    assert p["difference"]["hazard_clearance_m"]["mean"] == pytest.approx(((1.0 - 2.0) + (-0.5 - 4.0)) / 2)
+    assert p["difference"]["ego_collision"]["mean"] == pytest.approx(0.5)
+    assert p["difference"]["time_to_goal_s"]["n"] == 1 and p["share"]["time_to_goal_s"] == pytest.approx(22.0 / 20.0)
+    assert p["share"]["v2v_bytes"] == pytest.approx(250 / 1000) and p["share"]["boc_m"] is None
+    assert s["modes"]["cpod"]["ego_collision_trials"] == 1 and s["modes"]["cpw"]["ego_collision_trials"] == 0
+    assert s["paired_vs_reference"]["cpw"]["ego_collision"]["mean"] == pytest.approx(-0.5)
+
+
+def test_the_new_columns_read_back_as_written(tmp_path):
+    from cpod_common.runner.evaluation import TEXT_COLUMNS, rows_to_csv
+
+    base = {k: 0.5 for k in CSV_COLUMNS}
+    base.update({k: "x" for k in TEXT_COLUMNS}, trial=0, seed=1, collisions=2, v2v_bytes=3)
+    rows = [{**base, "collided_with": "hidden;iov", "iov_reacts_before_ego_sight": 1},
+            {**base, "collided_with": "", "iov_reacts_before_ego_sight": 0, "hazard_boc_m": math.nan},
+            {**base, "iov_reacts_before_ego_sight": None}]
+    text = rows_to_csv(rows)
+    (tmp_path / "trials.csv").write_text(text)
+    back = read_csv(tmp_path / "trials.csv")
+    assert [r["iov_reacts_before_ego_sight"] for r in back] == [1, 0, None]
+    assert back[0]["collided_with"] == "hidden;iov" and math.isnan(back[1]["hazard_boc_m"])
+    assert rows_to_csv(back) == text  # byte for byte: what a sweep's resume relies on
+    assert text.splitlines()[3].endswith(",")  # an undefined flag is an empty field
+    (tmp_path / "trials.csv").write_text(text.replace(",1\n", ",yes\n", 1))
+    with pytest.raises(ValueError, match="iov_reacts_before_ego_sight: expected 1, 0 or empty"):
+        read_csv(tmp_path / "trials.csv")
 
 
 def test_same_seed_same_csv_and_pairing(three_trials, small, tmp_path):
@@ -167,7 +231,7 @@ def test_figures_from_the_eval(three_trials):
     pytest.importorskip("matplotlib")
     r = eval_cli("report", str(three_trials), timeout=120)
     assert r.returncode == 0, r.stderr
-    for name in ("fig6_boc_moc.png", "bytes_per_mode.png", "fig5_cpod-0.png"):
+    for name in ("fig6_boc_moc.png", "bytes_per_mode.png", "safety_progress.png", "fig5_cpod-0.png"):
         data = (three_trials / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
 

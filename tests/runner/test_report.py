@@ -29,7 +29,8 @@ def test_report_writes_every_figure(folder, capsys):
 
     assert eval_cli.main(["report", str(folder), "--trial", "1", "--mode", "cpwo"]) == 0
     printed = capsys.readouterr().out.split()
-    assert printed == [str(folder / n) for n in ("fig6_boc_moc.png", "bytes_per_mode.png", "fig5_cpwo-1.png")]
+    assert printed == [str(folder / n) for n in ("fig6_boc_moc.png", "bytes_per_mode.png", "safety_progress.png",
+                                                 "fig5_cpwo-1.png")]
     for p in printed:
         assert Path(p).read_bytes()[:8] == PNG
 
