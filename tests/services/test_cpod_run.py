@@ -10,7 +10,9 @@ import pytest
 from .support import PY, ROOT, RUN_MODES, alive, env, run_id
 
 RESULT_KEYS = ("scenario", "mode", "seed", "ticks", "collisions", "boc_m", "moc_m", "time_to_goal_s", "active_share",
-               "v2v_bytes_bridge", "v2v_bytes_ego", "decisions", "late")
+               "v2v_bytes_bridge", "v2v_bytes_ego", "decisions", "late", "contacts", "collision_pairs", "collided_with",
+               "hazard", "hazard_clearance_m", "hazard_boc_m", "hazard_boc_by_user_m", "clearance_by_user_m",
+               "distance_m", "mean_speed_mps")
 
 
 @pytest.mark.parametrize("mode", RUN_MODES)
@@ -26,6 +28,11 @@ def test_a_lockstep_run_completes(runs, scenario, mode):
     assert res["attacks_seen"] == {"forged_token": 0, "unauthorised_subscription": 0, "forged_link_request": 0,
                                    "forged_map": 0}  # a clean run: no honest message looks like an attack
     assert (len(res["decisions"]) > 0) == (mode != "driver")
+    # the hazard is measured footprint to footprint, and the ego's progress (results.json through summary())
+    hazard = {"t_junction": "hidden", "single_lane": "front"}[scenario]
+    assert res["hazard"] == hazard == res["situation"]["obstacle"] and res["collided_with"] == []
+    assert set(res["clearance_by_user_m"]) == {"iov", hazard} and res["hazard_clearance_m"] > 0.0
+    assert res["distance_m"] > 0.0 and res["mean_speed_mps"] == pytest.approx(res["distance_m"] / (res["ticks"] * 0.1))
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

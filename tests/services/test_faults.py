@@ -126,7 +126,7 @@ def test_a_killed_iov_is_seen_by_the_ego_within_a_second_and_the_run_completes(s
     assert event["kind"] == "vehicle_lost" and event["vehicle"] == "iov"
     assert 20 <= event["tick"] <= 40, event
     assert res["lost"] == {"iov": event["tick"]} and not res["partial"] and res["ticks_done"] == res["ticks"] == 150
-    assert not any("ego" in pair for pair in res["collision_pairs"]), res["collision_pairs"]
+    assert res["collided_with"] == [] and not any("ego" in c[1:] for c in res["contacts"]), res["contacts"]
     assert res["late"] == []  # the world never waited for the dead car: it brakes it to a stop itself
     # the ego noticed, within a second, and no map of the IOV came after
     ego = json.loads((run.out / "ego.json").read_text())
