@@ -146,22 +146,10 @@ def inset_polygon(polygon, distance: float) -> np.ndarray:
     return out
 
 
-def _unit_normals(polys: np.ndarray) -> np.ndarray:
-    """The unit normal of every edge of ``(..., M, 2)`` polygons: ``(..., M, 2)``."""
-    edges = np.roll(polys, -1, axis=-2) - polys
-    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
-    return normals / np.linalg.norm(normals, axis=-1, keepdims=True)
-
-
-def _point_segment_distances(points: np.ndarray, polys: np.ndarray) -> np.ndarray:
-    """The smallest distance from every one of ``(N, P, 2)`` points to the edges of its ``(N, M, 2)`` polygon:
-    ``(N,)``."""
-    start = polys[:, None, :, :]  # (N, 1, M, 2)
-    along = (np.roll(polys, -1, axis=-2) - polys)[:, None, :, :]
-    rel = points[:, :, None, :] - start  # (N, P, M, 2)
-    t = np.clip(np.sum(rel * along, axis=-1) / np.sum(along * along, axis=-1), 0.0, 1.0)
-    off = rel - t[..., None] * along
-    return np.sqrt(np.min(np.sum(off * off, axis=-1), axis=(1, 2)))
+def _padded(corners: np.ndarray, m: int) -> np.ndarray:
+    """``(..., M', 2)`` corners with the last repeated up to ``m``: the same polygon, with zero-length edges."""
+    extra = m - corners.shape[-2]
+    return corners if extra == 0 else np.concatenate([corners, np.repeat(corners[..., -1:, :], extra, -2)], -2)
 
 
 def footprint_gaps(corners, others) -> np.ndarray:
@@ -177,16 +165,27 @@ def footprint_gaps(corners, others) -> np.ndarray:
     b = np.asarray(others, dtype=float)
     if a.ndim != 2 or a.shape[-1] != 2 or b.ndim != 3 or b.shape[-1] != 2:
         raise ValueError(f"footprint_gaps: expected (M, 2) corners and (N, K, 2) others, got {a.shape} and {b.shape}")
-    n = len(b)
-    a_n = np.broadcast_to(a, (n, *a.shape))
-    axes = np.concatenate([np.broadcast_to(_unit_normals(a), (n, *a.shape)), _unit_normals(b)], axis=1)
-    pa = np.einsum("nmd,nad->nam", a_n, axes)  # (N, axes, M): every corner on every axis
-    pb = np.einsum("nkd,nad->nak", b, axes)
-    overlap = np.minimum(pa.max(-1) - pb.min(-1), pb.max(-1) - pa.min(-1))  # (N, axes); < 0 on a separating one
-    apart = np.any(overlap < 0.0, axis=1)
-    distance = np.minimum(_point_segment_distances(a_n, b), _point_segment_distances(b, a_n))
+    n, m = len(b), max(len(a), b.shape[1])
+    polys = np.empty((n, 2, m, 2))  # per pair: [a, the other], padded to as many corners
+    polys[:, 0] = _padded(a, m)
+    polys[:, 1] = _padded(b, m)
+    edges = np.roll(polys, -1, axis=2) - polys  # (N, 2, M, 2)
+    length2 = np.sum(edges * edges, axis=-1)  # (N, 2, M)
+    edge = length2 > 0.0  # a padded corner's edge has no length, and no normal
+    safe2 = np.where(edge, length2, 1.0)
+    axes = (np.stack([-edges[..., 1], edges[..., 0]], axis=-1) / np.sqrt(safe2)[..., None]).reshape(n, 2 * m, 2)
+    proj = np.einsum("npmd,nad->npam", polys, axes)  # (N, 2, axes, M): every corner of both on every axis
+    hi, lo = proj.max(axis=-1), proj.min(axis=-1)
+    overlap = np.where(edge.reshape(n, 2 * m), np.minimum(hi[:, 0] - lo[:, 1], hi[:, 1] - lo[:, 0]), np.inf)
+    least = overlap.min(axis=1)  # < 0: the widest separation, negated; else the penetration depth
+    # apart: every corner of each polygon against every edge of the other
+    rel = polys[:, :, :, None, :] - polys[:, ::-1, None, :, :]  # (N, 2, corners, edges, 2)
+    along = edges[:, ::-1, None, :, :]
+    t = np.clip(np.sum(rel * along, axis=-1) / safe2[:, ::-1, None, :], 0.0, 1.0)
+    off = rel - t[..., None] * along
+    distance = np.sqrt(np.min(np.sum(off * off, axis=-1).reshape(n, -1), axis=1))
     # apart, the distance is at least the widest separation on an axis: that bound keeps it > 0 in rounding
-    return np.where(apart, np.maximum(distance, -overlap.min(axis=1)), 0.0 - overlap.min(axis=1))
+    return np.where(least < 0.0, np.maximum(distance, -least), 0.0 - least)
 
 
 def footprint_gap(corners_a, corners_b) -> float:

@@ -45,6 +45,7 @@ class World:
         self.collisions: list[tuple[int, str, str]] = []  # (tick, a, b), each pair once per contact
         self._in_contact: set[tuple[str, str]] = set()
         self.late: list[tuple[int, str]] = []  # (tick, vehicle) whose control was missing and held
+        self._footprints: tuple[tuple, np.ndarray] | None = None  # (the states they are of, their corners)
 
     @property
     def t(self) -> float:
@@ -91,7 +92,7 @@ class World:
 
     def _check_collisions(self) -> None:
         fleet = self.fleet()
-        corners = box_corners(fleet.x, fleet.y, fleet.heading, fleet.length, fleet.width)
+        corners = self.footprints()
         reach = fleet.radius[:, None] + fleet.radius[None, :]
         dist = np.hypot(fleet.x[:, None] - fleet.x[None, :], fleet.y[:, None] - fleet.y[None, :])
         now = set()
@@ -112,9 +113,15 @@ class World:
         return tuple(sorted(self._in_contact))
 
     def footprints(self) -> np.ndarray:
-        """Every vehicle's footprint now, in ``ids``' order: ``(N, 4, 2)`` corners [m]."""
-        fleet = self.fleet()
-        return box_corners(fleet.x, fleet.y, fleet.heading, fleet.length, fleet.width)
+        """Every vehicle's footprint now, in ``ids``' order: ``(N, 4, 2)`` corners [m] (read-only; computed once
+        per set of states, which are immutable: the collision check and the metrics share them)."""
+        states = tuple(self.states[v] for v in self.ids)
+        if self._footprints is None or any(a is not b for a, b in zip(self._footprints[0], states)):
+            fleet = self.fleet()
+            corners = box_corners(fleet.x, fleet.y, fleet.heading, fleet.length, fleet.width)
+            corners.flags.writeable = False
+            self._footprints = (states, corners)
+        return self._footprints[1]
 
     def footprint_gaps(self, vid: str) -> dict[str, float]:
         """The footprint gap [m] from ``vid`` to every other road user (negative: they overlap, by that much)."""

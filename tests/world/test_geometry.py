@@ -127,3 +127,14 @@ def test_footprint_gaps_by_hand():
     np.testing.assert_allclose(many, [7.0, 3.0, -0.3])
     with pytest.raises(ValueError, match="expected"):
         footprint_gaps(a, a)
+
+
+def test_polygons_of_other_corner_counts():
+    square = box_corners(0.0, 0.0, 0.0, 2.0, 2.0)[0]
+    triangle = np.array([[1.0, 0.0], [4.0, -1.0], [4.0, 1.0]])  # its tip on the square's right edge
+    assert footprint_gap(square, triangle) == pytest.approx(0.0, abs=1e-12)
+    assert footprint_gap(square, triangle + [1.5, 0.0]) == pytest.approx(1.5)
+    assert footprint_gap(triangle + [-0.25, 0.0], square) == pytest.approx(-0.25)  # the tip 0.25 m in
+    hexagon = np.array([[np.cos(k * np.pi / 3), np.sin(k * np.pi / 3)] for k in range(6)]) + [4.0, 0.0]
+    assert footprint_gaps(square, np.stack([hexagon, hexagon + [0.0, 10.0]])) == pytest.approx(
+        [2.0, np.hypot(4.0 - np.cos(np.pi / 3) - 1.0, 10.0 - np.sin(np.pi / 3) - 1.0)])
