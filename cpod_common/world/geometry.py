@@ -144,3 +144,55 @@ def inset_polygon(polygon, distance: float) -> np.ndarray:
     if np.any(np.sum(moved * edges, axis=1) <= 0.0):
         raise ValueError(f"an inset of {distance:g} m turns an edge around: the polygon is too thin")
     return out
+
+
+def _padded(corners: np.ndarray, m: int) -> np.ndarray:
+    """``(..., M', 2)`` corners with the last repeated up to ``m``: the same polygon, with zero-length edges."""
+    extra = m - corners.shape[-2]
+    return corners if extra == 0 else np.concatenate([corners, np.repeat(corners[..., -1:, :], extra, -2)], -2)
+
+
+def footprint_gaps(corners, others) -> np.ndarray:
+    """The signed gap [m] from one convex polygon to each of N others: their smallest distance, or, where they
+    overlap, minus the penetration depth (the length of the smallest translation that separates them).
+
+    ``corners`` is ``(M, 2)``, ``others`` ``(N, K, 2)`` (a footprint of :func:`box_corners` is ``(4, 2)``); returns
+    ``(N,)``. Two convex polygons are apart exactly when one of their edge normals separates them (the
+    separating-axis test of :func:`boxes_overlap`), and the penetration depth is the least overlap of their
+    projections on those normals; apart, the nearest points are a corner of one and an edge of the other.
+    """
+    a = np.asarray(corners, dtype=float)
+    b = np.asarray(others, dtype=float)
+    if a.ndim != 2 or a.shape[-1] != 2 or b.ndim != 3 or b.shape[-1] != 2:
+        raise ValueError(f"footprint_gaps: expected (M, 2) corners and (N, K, 2) others, got {a.shape} and {b.shape}")
+    n, m = len(b), max(len(a), b.shape[1])
+    polys = np.empty((n, 2, m, 2))  # per pair: [a, the other], padded to as many corners
+    polys[:, 0] = _padded(a, m)
+    polys[:, 1] = _padded(b, m)
+    edges = np.roll(polys, -1, axis=2) - polys  # (N, 2, M, 2)
+    length2 = np.sum(edges * edges, axis=-1)  # (N, 2, M)
+    edge = length2 > 0.0  # a padded corner's edge has no length, and no normal
+    safe2 = np.where(edge, length2, 1.0)
+    axes = (np.stack([-edges[..., 1], edges[..., 0]], axis=-1) / np.sqrt(safe2)[..., None]).reshape(n, 2 * m, 2)
+    proj = np.einsum("npmd,nad->npam", polys, axes)  # (N, 2, axes, M): every corner of both on every axis
+    hi, lo = proj.max(axis=-1), proj.min(axis=-1)
+    overlap = np.where(edge.reshape(n, 2 * m), np.minimum(hi[:, 0] - lo[:, 1], hi[:, 1] - lo[:, 0]), np.inf)
+    least = overlap.min(axis=1)  # < 0: the widest separation, negated; else the penetration depth
+    # apart: every corner of each polygon against every edge of the other
+    rel = polys[:, :, :, None, :] - polys[:, ::-1, None, :, :]  # (N, 2, corners, edges, 2)
+    along = edges[:, ::-1, None, :, :]
+    t = np.clip(np.sum(rel * along, axis=-1) / safe2[:, ::-1, None, :], 0.0, 1.0)
+    off = rel - t[..., None] * along
+    distance = np.sqrt(np.min(np.sum(off * off, axis=-1).reshape(n, -1), axis=1))
+    # apart, the distance is at least the widest separation on an axis: that bound keeps it > 0 in rounding
+    return np.where(least < 0.0, np.maximum(distance, -least), 0.0 - least)
+
+
+def footprint_gap(corners_a, corners_b) -> float:
+    """The signed gap [m] between two convex polygons (``(M, 2)`` corners, e.g. footprints of
+    :func:`box_corners`): their smallest distance, or minus the penetration depth when they overlap; 0 when they
+    touch. See :func:`footprint_gaps`."""
+    b = np.asarray(corners_b, dtype=float)
+    if b.ndim != 2:
+        raise ValueError(f"footprint_gap: expected (M, 2) corners, got {b.shape}")
+    return float(footprint_gaps(corners_a, b[None])[0])
