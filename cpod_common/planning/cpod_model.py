@@ -73,7 +73,7 @@ class CpodConfig:
     crash_speed_weight: float = 1.0  # the crash cost grows by this share of r_crash at v_max [-]
     r_action: float = -0.1  # any a_acc other than CONSTANT
     k_speed: float = 1.0  # R_speed = k v / v_max
-    v_max: float = 10.0  # the ego's maximum speed [m/s]
+    v_max: float = 10.0  # the ego's maximum speed; at least its route's highest limit (EgoAgent) [m/s]
     r_comm: float = -0.5  # each ACTIVE step of the horizon
     r_intention: float = 1.0  # ACTIVE now, × the current belief that the IOV's intention is not NORMAL
     r_ttc: float = 1.0  # ACTIVE now, while the ego–IOV TTC is under the threshold

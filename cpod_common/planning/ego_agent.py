@@ -64,6 +64,10 @@ class EgoAgent:
         self.scenario, self.mode, self.seed = scenario, mode, seed
         self.cfg = planner or PlannerConfig.from_table(scenario.planner)
         self.route = scenario.network.routes[spec.route]
+        # the ego's maximum speed (R_speed's scale, the value table's grid) is at least what its route allows
+        top = max(lane.speed_limit for lane in self.route.lanes)
+        if top > self.cfg.model.v_max:
+            self.cfg = dataclasses.replace(self.cfg, model=dataclasses.replace(self.cfg.model, v_max=top))
         self.goal_s = self.route.length - scenario.sim.goal_margin
         self.context = road_context or RoadContext.build(scenario)
         self.tables = RouteTables.build(scenario.network, self.context.v_ref_route)

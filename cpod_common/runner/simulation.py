@@ -48,7 +48,7 @@ def iov_of(scenario: Scenario) -> str | None:
 
 def hazards_of(scenario: Scenario) -> tuple[str, ...]:
     """The road users a run's hazard is chosen from: those marked ``hazard`` (by default the obstacles)."""
-    return tuple(v.id for v in scenario.vehicles if getattr(v, "hazard", v.role == "obstacle"))
+    return tuple(v.id for v in scenario.vehicles if v.hazard)
 
 
 def recorder_for(scenario: Scenario, world: World) -> RunRecorder:
