@@ -28,7 +28,7 @@ def small_scenario(folder: Path, max_time_s: float = 9.0) -> Path:
     """The T-junction with a small planner budget and a short run, as a file in ``folder``."""
     text = scenarios.resolve("t_junction").read_text()
     lines = [f"max_time_s = {max_time_s}" if ln.startswith("max_time_s") else ln for ln in text.splitlines()]
-    assert not any(ln.startswith("[planner") for ln in text.splitlines())  # its own table comes below
+    assert "[planner]" not in text.splitlines()  # its own table comes below (after [planner.model]: valid TOML)
     path = folder / "t_junction_small.toml"
     path.write_text("\n".join(lines) + "\n\n[planner]\nmax_trials = 3\nnum_scenarios = 20\n")
     return path

@@ -155,13 +155,12 @@ def test_the_audit_chooses_its_hazard_among_the_hazards_given():
     assert drive(recorder(), "C" * 5, iov_sees={"crossing": 0}, gaps=gaps).summary(0)["hazard"] == "hidden"
 
 
-def test_the_hazards_are_the_vehicles_marked_so_else_the_obstacles():
+def test_the_hazards_are_the_vehicles_marked_so_else_the_obstacles(t_junction):
     from types import SimpleNamespace as V
 
     from cpod_common.runner.simulation import hazards_of
 
-    plain = V(vehicles=[V(id="ego", role="ego"), V(id="iov", role="iov"), V(id="front", role="obstacle")])
-    assert hazards_of(plain) == ("front",)  # a scenario without the hazard flag: its obstacles
+    assert hazards_of(t_junction) == ("hidden",)  # a file without the hazard key: its obstacles (the loader's default)
     marked = V(vehicles=[V(id="ego", role="ego", hazard=False), V(id="iov", role="iov", hazard=False),
                          V(id="front", role="obstacle", hazard=False), V(id="walker", role="obstacle", hazard=True)])
     assert hazards_of(marked) == ("walker",)

@@ -60,12 +60,13 @@ def test_aggressive_iov_does_not_give_way(t_junction, seed):
 
 
 def test_normal_follower_stops_behind_a_stopping_front_vehicle(single_lane):
+    """The front vehicle stands for a while: the IOV and the ego come (nearly) to a stand behind it, keep their
+    gaps, and follow it again to the ego's goal when it drives on."""
     sim, result, _ = run_with(single_lane, 0)
-    assert result.collisions == []
-    last = result.trajectory[-1]
-    assert last["front"][2] < 0.05 and last["iov"][2] < 0.05 and last["ego"][2] < 0.05  # all stopped
-    assert sim.world.clearance("iov", "front") > 0.5
-    assert sim.world.clearance("ego", "iov") > 0.5
+    assert result.collisions == [] and result.end_reason == "goal"
+    slowest = {vid: min(tick[vid][2] for tick in result.trajectory) for vid in ("front", "iov", "ego")}
+    assert slowest["front"] < 0.05 and slowest["iov"] < 0.3 and slowest["ego"] < 0.3
+    assert result.metrics["moc_m"] > 0.5
 
 
 def drive(scenario, seconds: float, on_tick=None):

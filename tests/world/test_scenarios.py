@@ -118,8 +118,12 @@ def test_maps_go_out_at_the_decision_rate_unless_the_file_says_otherwise(tmp_pat
     assert faster.map_every == 1
 
 
-def test_only_the_single_lane_ends_when_resolved(t_junction, single_lane):
-    assert single_lane.sim.resolve_standstill == 3.0 and t_junction.sim.resolve_standstill is None
+def test_a_run_ends_when_resolved_only_if_its_file_says_so(tmp_path):
+    """Every shipped scenario has a goal (issue 25: time to goal shows what caution costs); a user's may end once
+    the ego stands behind a stopped IOV."""
+    assert all(scenarios.load(name).sim.resolve_standstill is None for name in scenarios.available())
+    resolved = load_text(tmp_path, GOOD.replace("dt_s = 0.1", "dt_s = 0.1\nresolve_standstill_s = 3.0"))
+    assert resolved.sim.resolve_standstill == 3.0
 
 
 def test_a_building_set_back_leaves_the_shipped_ones_exactly_as_drawn(t_junction, tmp_path):
@@ -149,6 +153,10 @@ DRAW_DIGESTS = {
     "t_junction_lossy": "ead34d3a172a8fe2ad79c7d6b45d3612b15ee8cebb97cf4838c94e413998ac52",
     "tests/data/blind_crossing.toml": "3d479e608b80cd8e1b64ac89050659f8e191ed3009bdcba894eed1fb1cbb8830",
     "tests/data/junction_with_limits.toml": "b163076ff649864aca95a1fb88f568af849c85332eda31ce30fce26064ea8d6a",
+    # written with issue 25, captured then: the hazards the IOV cannot signal
+    "blind_junction": "9373661601de0c6077b06e0d0a5c32dab0b4ccdaac557480d27ca953dca27ce1",
+    "cut_out": "310c88ee6e99bfa04df3273e78cbe5c1ac5fd78dc216cf76bace937f860509ef",
+    "give_way_violator": "24ea59df6ffa0eac97a2b24fe01691b9fa61a6624c9cbb57ac959602dff03443",
 }
 DRAW_SEEDS = range(21)
 
@@ -168,7 +176,8 @@ def test_the_shipped_scenarios_draw_what_they_drew_before(name):
     sc = scenarios.load(ROOT / name if name.endswith(".toml") else name)
     assert draws_digest(sc) == DRAW_DIGESTS[name]
     assert all(v.kind == "car" and v.hazard == (v.role == "obstacle") for v in sc.vehicles)
-    assert all(v.switch_until is None for seed in DRAW_SEEDS for v in sc.draw(seed).vehicles.values())
+    if not any(v.switch_duration is not None for v in sc.vehicles):
+        assert all(v.switch_until is None for seed in DRAW_SEEDS for v in sc.draw(seed).vehicles.values())
 
 
 def test_every_shipped_scenario_has_its_draws_locked():
@@ -219,10 +228,11 @@ def test_a_switch_after_a_vehicle_counts_from_its_eta_as_arrive_with_does(t_junc
 def test_a_switch_for_a_while_returns_to_the_drawn_intention_with_one_more_draw_at_the_end(single_lane, tmp_path):
     raw = scenarios.read_toml(scenarios.resolve("single_lane"))
     front_switch = raw["vehicles"][2]["switch"]
-    temporary = _with_switch(raw, "front", {**front_switch, "duration_s": {"uniform": [2.0, 4.0]}}, tmp_path)
+    assert "duration_s" in front_switch  # the shipped front vehicle stands for a while
+    for_good = _with_switch(raw, "front", {k: v for k, v in front_switch.items() if k != "duration_s"}, tmp_path)
     durations = []
     for seed in DRAW_SEEDS:
-        before, after = single_lane.draw(seed).vehicles, temporary.draw(seed).vehicles
+        before, after = for_good.draw(seed).vehicles, single_lane.draw(seed).vehicles
         front = after["front"]
         assert dataclasses.replace(front, switch_until=None) == before["front"]  # the same draws, one more after
         assert {k: v for k, v in after.items() if k != "front"} == {k: v for k, v in before.items() if k != "front"}
@@ -232,7 +242,7 @@ def test_a_switch_for_a_while_returns_to_the_drawn_intention_with_one_more_draw_
         assert front.intention_at(front.switch_until - 0.01).name == "STOPPING"
         assert front.intention_at(front.switch_until).name == "NORMAL"
         assert before["front"].intention_at(front.switch_until + 100.0).name == "STOPPING"  # without it: for good
-    assert 2.0 <= min(durations) and max(durations) <= 4.0 and np.std(durations) > 0.3
+    assert 9.0 <= min(durations) and max(durations) <= 11.0 and np.std(durations) > 0.3
 
 
 def test_a_switch_after_and_for_a_while_times_a_pedestrian_stepping_out(crosswalk):
