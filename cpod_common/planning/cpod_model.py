@@ -97,13 +97,9 @@ class CpodConfig:
     # obstacle state, speed only). Chosen by the prediction error of observed vehicles' speeds, no mode compared
     # (docs/prediction.md) [s]
     brake_hold_s: float = float("inf")
-    # what counts as braking (motion_estimate.observed_braking): the estimated deceleration beyond this floor
-    # [m/s²] plus brake_z standard errors of the estimate
-    brake_floor: float = 0.0
-    brake_z: float = 2.5
-    # how much harder or softer it may go on braking than estimated: each particle draws its braking from a normal of
-    # this std around the estimate (the spread of the realised rate over the next 1-2 s) [m/s²]
-    brake_spread: float = 0.65
+    brake_floor: float = 0.0  # a vehicle brakes when its estimated deceleration is over this plus brake_z std [m/s²]
+    brake_z: float = 2.5  # the standard errors by which an estimated deceleration must exceed brake_floor [-]
+    brake_spread: float = 0.65  # each particle's braking is drawn around the estimate with this std [m/s²]
 
     @classmethod
     def from_table(cls, table: dict) -> "CpodConfig":

@@ -48,6 +48,9 @@ MEANINGS = {
     "planner.model.intention_switch": "with occlusion \"hypotheses\", a vehicle's chance a planning step to change "
                                       "its intention (unset: the tracker's switch_prob, 0.02); the paper's model "
                                       "keeps intentions constant (0)",
+    "planner.model.brake_hold_s": "how long a vehicle seen braking goes on braking in the prediction, on average "
+                                  "(inf: until it stands; 0: not at all, the paper's speed-only state; "
+                                  "docs/prediction.md)",
 }
 
 
