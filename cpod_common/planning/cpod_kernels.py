@@ -154,6 +154,28 @@ def _give_way_stop(i, S, V, R, zones, L, accel, exit_margin, yield_margin, offse
 
 
 @inlined
+def _violator_stop(i, S, V, R, I, zones, L, accel, exit_margin, yield_margin):
+    """Where joint vehicle ``i`` must stop for a vehicle that will not give way to it (AGGRESSIVE: "without any sense
+    to negotiate") at a zone where ``i`` has the right of way: the give-way rule with the roles turned round (inf
+    when its way is clear)."""
+    stop = INF
+    for z in range(zones.shape[0]):
+        if zones[z, 6] != 0.0 or R[i] != np.int64(zones[z, 0]):
+            continue
+        stop_z = _stop_point(S[i], V[i], L, zones[z, 2], STOP_MARGIN_M, INF)
+        if stop_z == INF:
+            continue
+        t_clear = _clear_time(S[i], V[i], L, zones[z, 3], accel, INF)
+        q, enter_q, exit_q = np.int64(zones[z, 1]), zones[z, 4], zones[z, 5]
+        for k in range(len(S)):
+            if R[k] == q and I[k] == AGGRESSIVE and _must_wait_for(S[k], V[k], 0.0, enter_q, exit_q, t_clear,
+                                                                    exit_margin, APPROACH_M, yield_margin):
+                stop = min(stop, stop_z)
+                break
+    return stop
+
+
+@inlined
 def _load(states, i, m, ego_route, S, V, R, I, B):
     """Particle ``i`` of ``states`` into the joint arrays (index 0 the ego, ``1 + j`` vehicle ``j``)."""
     S[0] = states[i, 0]
@@ -167,6 +189,16 @@ def _load(states, i, m, ego_route, S, V, R, I, B):
         I[j + 1] = np.int64(states[i, c + 2])
         R[j + 1] = np.int64(states[i, c + 3])
         B[j + 1] = states[i, c + 4]
+
+
+@inlined
+def _zone_interval(s0, s1, enter, exit_):
+    """The share of a step, ``(from, to)`` in [0, 1], during which a vehicle moving evenly from ``s0`` to ``s1`` is
+    strictly inside ``(enter, exit_)``; ``from >= to`` when it never is."""
+    if s1 <= s0:  # standing (the model never reverses)
+        return (0.0, 1.0) if enter < s0 < exit_ else (1.0, 0.0)
+    inv = 1.0 / (s1 - s0)
+    return max((enter - s0) * inv, 0.0), min((exit_ - s0) * inv, 1.0)
 
 
 @inlined
@@ -257,13 +289,20 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
             G0[j] = g
             if g < P[P_CRASH_MARGIN] or _gap_on(j, 0, S1, R, offset, shared, L) < 0.0:
                 crash = True
+        # at a conflict zone: both in it at one moment of the step (moving evenly through it), not only at its end: at
+        # 10 m/s a car crosses a 7 m zone in 0.7 s, and two of them could pass each other between two step ends
         for z in range(nz):
-            if np.int64(zones[z, 0]) != ego_route or not (zones[z, 2] < S1[0] < zones[z, 3]):
+            if np.int64(zones[z, 0]) != ego_route:
+                continue
+            in0, out0 = _zone_interval(S[0], S1[0], zones[z, 2], zones[z, 3])
+            if not in0 < out0:
                 continue
             q = np.int64(zones[z, 1])
             for j in range(1, k1):
-                if R[j] == q and zones[z, 4] < S1[j] < zones[z, 5]:
-                    crash = True
+                if R[j] == q:
+                    in_j, out_j = _zone_interval(S[j], S1[j], zones[z, 4], zones[z, 5])
+                    if max(in0, in_j) < min(out0, out_j):
+                        crash = True
         goal = S1[0] >= goal_s and not crash
         active = a_cpod == 1
         r = P[P_K_SPEED] * V1[0] / P[P_V_MAX] + (P[P_R_ACTION] if a_acc != CONSTANT else 0.0)
@@ -330,6 +369,9 @@ def _vote_rows(states, todo, vote, m, ego_route, offset, shared, zones, allowed,
         # the group's majority (what the history tells) decides, so it brakes for what the IOV's map has shown
         ego_stop = _give_way_stop(0, S, V, R, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M, P[P_YIELD_MARGIN], offset, shared,
                                   sight, 0.0)
+        # and it lets pass a vehicle that will not give way where the ego has the right of way
+        ego_stop = min(ego_stop, _violator_stop(0, S, V, R, I, zones, L, P[P_ACCEL], EGO_EXIT_MARGIN_M,
+                                                P[P_YIELD_MARGIN]))
         if g0 < desired or ttc < 3.0 or short or ego_stop - S[0] < brake_dist + v0 * dt + 1.0:
             vote[i] = DECELERATE
         elif v0 < _allowed_at(allowed, S[0]) - 0.5 and g0 > 1.5 * desired + 5.0:
