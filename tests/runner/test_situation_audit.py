@@ -39,7 +39,8 @@ def test_every_trial_poses_the_question(name, request):
 # Scenarios where the IOV's own motion does not signal the hazard (cpod issue 25): there the IOV must see it
 # first, and must not react to it before the ego's own sensors see it, or its motion would tell the ego what
 # its map does. Checked on the IOV's true speed over that window, from the trace, and on the audit's onset.
-SILENT_IOV = {"cut_out": "stopped", "blind_junction": "hidden", "give_way_violator": "violator"}
+SILENT_IOV = {"cut_out": "stopped", "blind_junction": "hidden", "give_way_violator": "violator",
+              "pedestrian": "pedestrian"}  # its parked van is scenery (hazard = false), never the obstacle
 REACTION_MPS = 1.0  # a drop of the IOV's speed this large within the window is a reaction [m/s]
 
 

@@ -9,6 +9,7 @@ import pytest
 from cpod_common.planning.planner_config import load_scenario
 from cpod_common.world import scenarios
 from cpod_common.world.scenarios import ScenarioError
+from cpod_common.world.sensing import Fleet, Occluders, visibility
 
 ROOT = Path(__file__).resolve().parents[2]
 GOOD = scenarios.resolve("t_junction").read_text()
@@ -171,8 +172,48 @@ def test_the_shipped_scenarios_draw_what_they_drew_before(name):
     assert all(v.switch_until is None for seed in DRAW_SEEDS for v in sc.draw(seed).vehicles.values())
 
 
+# Scenarios written with road users other than cars, scenery, or a switch after another's arrival and for a
+# while: their draws are locked from when they were written (python -m tests.world.test_scenarios prints them).
+NEW_KEYS_DRAW_DIGESTS = {
+    "pedestrian": "8848efeb7d3b4e9bfa0f8820aaf6e2407e5b4a3d54dd3bd36435868e5060aa91",
+}
+
+
+@pytest.mark.parametrize("name", sorted(NEW_KEYS_DRAW_DIGESTS))
+def test_the_scenarios_with_the_new_keys_draw_what_they_drew_when_written(name):
+    assert draws_digest(scenarios.load(name)) == NEW_KEYS_DRAW_DIGESTS[name]
+
+
 def test_every_shipped_scenario_has_its_draws_locked():
-    assert set(scenarios.available()) <= set(DRAW_DIGESTS)
+    assert set(scenarios.available()) <= set(DRAW_DIGESTS) | set(NEW_KEYS_DRAW_DIGESTS)
+
+
+def test_the_pedestrian_steps_out_from_behind_the_parked_van_after_the_iov_on_a_street_with_priority():
+    sc = scenarios.load("pedestrian")
+    ped, van = sc.vehicle("pedestrian"), sc.vehicle("van")
+    assert (ped.kind, ped.length, ped.width, ped.hazard) == ("pedestrian", 0.5, 0.5, True)
+    assert (van.kind, van.length, van.width, van.hazard) == ("car", 6.0, 2.2, False)  # scenery
+    # the street has the right of way over the crossing, and the parking lane is no conflict of the street's
+    (zone,) = [z for z in sc.network.conflicts_on("street") if "crossing" in (z.route_a, z.route_b)]
+    assert zone.priority == "street" and not any("parking" in (z.route_a, z.route_b) for z in
+                                                 sc.network.conflicts_on("street"))
+    for seed in DRAW_SEEDS:
+        drawn = sc.draw(seed)
+        p, eta = drawn.vehicles["pedestrian"], sc.eta_at_zone("iov", "crossing", drawn.vehicles)
+        assert 0.6 <= p.switch_time - eta <= 0.9 and p.switch_until == pytest.approx(p.switch_time + 6.0)
+        assert [p.intention_at(t).name for t in (0.0, p.switch_time, p.switch_until)] == [
+            "STOPPING", "AGGRESSIVE", "STOPPING"]
+    # standing, it is in the van's shadow from the street until a vehicle's centre is past x = 96.4
+    x, y, h = sc.network.routes["crossing"].point_at(sc.draw(0).vehicles["pedestrian"].s)
+    vx, vy, vh = sc.network.routes["parking"].point_at(100.0)
+
+    def sees(observer_x):
+        fleet = Fleet(ids=("car", "van", "pedestrian"), x=[observer_x, float(vx), float(x)], y=[0.0, float(vy), float(y)],
+                      heading=[0.0, float(vh), float(h)], speed=[8.0, 0.0, 0.0], length=[4.5, 6.0, 0.5],
+                      width=[1.8, 2.2, 0.5])
+        return bool(visibility(fleet, Occluders.none(), observers=[0])[0, 2])
+
+    assert not any(sees(ox) for ox in np.arange(60.0, 96.3, 0.5)) and sees(96.5) and sees(100.0)
 
 
 def test_a_pedestrian_has_its_own_footprint_and_explicit_sizes_win(crosswalk):
@@ -251,6 +292,6 @@ def test_a_switch_after_and_for_a_while_times_a_pedestrian_stepping_out(crosswal
             "STOPPING", "NORMAL", "STOPPING"]
 
 
-if __name__ == "__main__":  # print DRAW_DIGESTS, to capture them again (only on purpose)
-    for n in sorted(DRAW_DIGESTS):
+if __name__ == "__main__":  # print DRAW_DIGESTS and NEW_KEYS_DRAW_DIGESTS, to capture them again (only on purpose)
+    for n in sorted(DRAW_DIGESTS) + sorted(NEW_KEYS_DRAW_DIGESTS):
         print(f'    "{n}": "{draws_digest(scenarios.load(ROOT / n if n.endswith(".toml") else n))}",')
