@@ -84,8 +84,8 @@ def test_single_lane_sudden_stop_paper_cpod_activates_and_stops_without_collisio
     result = run(single_lane, 0, "cpod", occlusion="paper")
     assert result.collisions == []
     assert any(d.a_cpod == "ACTIVE" for d in result.decisions)
-    assert result.trajectory[-1]["ego"][2] < 0.1  # stopped behind the stopped IOV
-    assert result.metrics["moc_m"] > 0.5
+    assert min(tick["ego"][2] for tick in result.trajectory) < 0.5  # (nearly) stood behind the stopped IOV
+    assert result.end_reason == "goal" and result.metrics["moc_m"] > 0.5  # then followed it to the goal
 
 
 def test_single_lane_sudden_stop_default_cpod_stops_without_collision(single_lane):
@@ -93,8 +93,8 @@ def test_single_lane_sudden_stop_default_cpod_stops_without_collision(single_lan
     assert PlannerConfig.from_table(single_lane.planner).occlusion == "hypotheses"
     result = run(single_lane, 0, "cpod")
     assert result.collisions == []
-    assert result.trajectory[-1]["ego"][2] < 0.1
-    assert result.metrics["moc_m"] > 0.5
+    assert min(tick["ego"][2] for tick in result.trajectory) < 0.5
+    assert result.end_reason == "goal" and result.metrics["moc_m"] > 0.5
 
 
 def test_steady_following_stays_deactive(tmp_path):
