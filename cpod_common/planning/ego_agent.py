@@ -143,6 +143,21 @@ class EgoAgent:
         return merge_maps(frame.map, [m])
 
     def decide(self, frame: SensorFrame) -> Decision:
+        """One decision: :meth:`search_inputs` (the extended map, beliefs, IOV, model and particles), then DESPOT."""
+        search = self.search_inputs(frame)
+        result = Despot(search.model, search.config).search_particles(search.particles, search.weights)
+        cpod, acc = search.model.full_action(result.action)
+        self.a_acc, self.a_cpod = int(acc), int(cpod)
+        beliefs = {vid: tuple(float(p) for p in b) for vid, b in self.beliefs.beliefs().items()}
+        self.last_decision = Decision(
+            self.vehicle_id, frame.tick, frame.t, ACC_NAMES[self.a_acc], CPOD_NAMES[self.a_cpod], self.iov, beliefs,
+            PlannerStats(result.trials, result.wall_time, result.root_value, result.root_lower, result.root_upper))
+        return self.last_decision
+
+    def search_inputs(self, frame: SensorFrame) -> SearchInputs:
+        """What the decision of ``frame`` searches from (kept as ``last_search``): the extended map merged, the
+        speeds and beliefs updated, the IOV identified, the model built and its particles drawn, without the
+        search. Called once per decision tick (it advances the beliefs); :meth:`decide` calls it."""
         own_ids = {o.id for o in frame.map.objects}
         merged = self.extended_map(frame)
         if merged is not frame.map:  # the IOV's map adds speeds of what only it sees, at its own time
@@ -167,14 +182,7 @@ class EgoAgent:
             max_trials=self.cfg.max_trials, max_policy_sim_len=self.cfg.rollout_depth,
             seed=int(rng.integers(2**31)))
         self.last_search = SearchInputs(model, particles, weights, config)  # for map_value; the next decide drops it
-        result = Despot(model, config).search_particles(particles, weights)
-        cpod, acc = model.full_action(result.action)
-        self.a_acc, self.a_cpod = int(acc), int(cpod)
-        beliefs = {vid: tuple(float(p) for p in b) for vid, b in self.beliefs.beliefs().items()}
-        self.last_decision = Decision(
-            self.vehicle_id, frame.tick, frame.t, ACC_NAMES[self.a_acc], CPOD_NAMES[self.a_cpod], self.iov, beliefs,
-            PlannerStats(result.trials, result.wall_time, result.root_value, result.root_lower, result.root_upper))
-        return self.last_decision
+        return self.last_search
 
     def _pinned_cpod(self, objects) -> int | None:
         if self.iov is not None and self.iov in self.unavailable:
