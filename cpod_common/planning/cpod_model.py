@@ -93,17 +93,14 @@ class CpodConfig:
     # intention while planning, which occlusion "paper" keeps; "hypotheses" plans with a scenario's own value, else
     # with the tracker's switch_prob (EgoAgent) [-]
     intention_switch: float = 0.0
-    # a vehicle seen braking goes on braking this long on average in the prediction; 0: it does not (the paper's
-    # obstacle state, speed only). Chosen by the prediction error of observed vehicles' speeds, no mode compared
-    # (docs/prediction.md) [s]
-    brake_hold_s: float = float("inf")
-    # what counts as braking (motion_estimate.observed_braking): the estimated deceleration beyond this floor
-    # [m/s²] plus brake_z standard errors of the estimate
-    brake_floor: float = 0.0
-    brake_z: float = 2.5
-    # how much harder or softer it may go on braking than estimated: each particle draws its braking from a normal of
-    # this std around the estimate (the spread of the realised rate over the next 1-2 s) [m/s²]
-    brake_spread: float = 0.65
+    # a vehicle seen braking goes on braking in the prediction; brake_hold_s = 0: it does not (the paper's obstacle
+    # state, speed only). What counts as braking is motion_estimate.observed_braking; each particle draws how hard
+    # from a normal of brake_spread around the estimate; the four were chosen by the prediction error of observed
+    # vehicles' speeds, no mode compared (docs/prediction.md)
+    brake_hold_s: float = float("inf")  # a vehicle seen braking goes on this long on average (inf: till it stands) [s]
+    brake_floor: float = 0.0  # braking: an estimated deceleration beyond this plus brake_z standard errors [m/s²]
+    brake_z: float = 2.5  # the standard errors of the estimated deceleration beyond brake_floor that make it braking
+    brake_spread: float = 0.65  # the std of a particle's braking around the estimate [m/s²]
 
     @classmethod
     def from_table(cls, table: dict) -> "CpodConfig":
