@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..world import give_way
+from ..world import geometry, give_way
 from ..world.intention import Intention
 
 # the CpodConfig fields in P, in this order (CpodModel builds P from them)
@@ -122,6 +122,23 @@ def _sees(o, k, S, R, k1, offset, shared, L, sight, sight_inv):
     return True
 
 
+@inlined
+def _unoccluded(o, k, S, R, xy, occl):
+    """No standing vehicle of the decision (``occl`` rows: x, y, heading, half length, half width, its joint index or
+    -1) is on the line from joint vehicle ``o``'s centre to ``k``'s, positions from the routes' ``xy`` tables (a
+    parked van hides the pedestrian in front of it)."""
+    g = xy.shape[1] - 1
+    io, ik = min(np.int64(S[o] * GRID_INV), g), min(np.int64(S[k] * GRID_INV), g)
+    ax, ay, bx, by = xy[R[o], io, 0], xy[R[o], io, 1], xy[R[k], ik, 0], xy[R[k], ik, 1]
+    for b in range(occl.shape[0]):
+        owner = np.int64(occl[b, 5])
+        if owner != o and owner != k and _crosses_box(ax, ay, bx, by, occl[b, 0], occl[b, 1], occl[b, 2], occl[b, 3],
+                                                      occl[b, 4]):
+            return False
+    return True
+
+
+_crosses_box = inlined(geometry.segment_crosses_box)
 _stop_point = inlined(give_way.stop_point)
 _clear_time = inlined(give_way.clear_time)
 _must_wait_for = inlined(give_way.must_wait_for)
@@ -217,7 +234,7 @@ def _scratch(k1):
 
 @compiled
 def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop,
-               sight, sight_inv, iov, goal_s, P, reward, obs, terminal, work):
+               sight, sight_inv, iov, goal_s, P, xy, occl, reward, obs, terminal, work):
     """Step each particle ``i`` with ``todo[i]`` under its action ``act[i]`` (``3 * a_cpod + a_acc``, or ``a_acc``
     with ``a_cpod`` pinned to ``pin`` >= 0): writes ``nxt[i]``, ``reward[i]``, ``obs[i]`` and ``terminal[i]``.
 
@@ -325,8 +342,9 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
             b = np.int64(min(V1[j] * (1.0 / P[P_SPEED_BIN]), 62.0))
             if j > 0:
                 if sight_inv > 0.0:
-                    seen = _sight_of(0, j, G0, S1, R, k1, sight, sight_inv) or (
-                        iov_looks and (j == iov + 1 or _sight_of(iov + 1, j, GI, S1, R, k1, sight, sight_inv)))
+                    seen = (_sight_of(0, j, G0, S1, R, k1, sight, sight_inv) and _unoccluded(0, j, S1, R, xy, occl)) or (
+                        iov_looks and (j == iov + 1 or (_sight_of(iov + 1, j, GI, S1, R, k1, sight, sight_inv)
+                                                        and _unoccluded(iov + 1, j, S1, R, xy, occl))))
                 else:
                     seen = not (coop[j - 1] and not active)
                 if not seen:
@@ -440,7 +458,7 @@ def _split_groups(groups, obs, alive, slot_group, slot_obs, slot_label):
 
 @compiled
 def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop, sight,
-               sight_inv, iov, goal_s, P):
+               sight_inv, iov, goal_s, P, xy, occl):
     """Step every particle under its own action (``3 * a_cpod + a_acc``, or ``a_acc`` with ``a_cpod`` pinned to
     ``pin`` >= 0); returns ``(next_states, rewards, obs_keys, terminal)``."""
     n = states.shape[0]
@@ -449,7 +467,8 @@ def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zon
     obs = np.empty(n, dtype=np.int64)
     terminal = np.empty(n, dtype=np.bool_)
     _step_rows(states, nxt, np.ones(n, dtype=np.bool_), actions, pin, u, m, ego_route, v_ref, offset, shared, zones,
-               allowed, speed_factor, coop, sight, sight_inv, iov, goal_s, P, reward, obs, terminal, _scratch(m + 1))
+               allowed, speed_factor, coop, sight, sight_inv, iov, goal_s, P, xy, occl, reward, obs, terminal,
+               _scratch(m + 1))
     return nxt, reward, obs, terminal
 
 
@@ -517,7 +536,7 @@ def _twins(states, u):
 
 @compiled
 def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset, shared, zones, allowed,
-             speed_factor, coop, sight, sight_inv, iov, goal_s, P):
+             speed_factor, coop, sight, sight_inv, iov, goal_s, P, xy, occl):
     """The default policy's rollouts of every particle for ``len(u)`` steps (``u``: ``(T, N)`` stream numbers),
     closed by the brake-and-wait tail value; returns ``(discounted values, first actions)`` per particle.
 
@@ -568,7 +587,7 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
                 follows[i] = False  # a different action: from here on it steps on its own
             todo[i] = alive[i] and not follows[i]
         _step_rows(cur, nxt, todo, vote, pin, u[t], m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor,
-                   coop, sight, sight_inv, iov, goal_s, P, reward, obs, ends, work)
+                   coop, sight, sight_inv, iov, goal_s, P, xy, occl, reward, obs, ends, work)
         any_alive = False
         for i in range(n):
             if not alive[i]:
@@ -636,7 +655,8 @@ def warm_up() -> None:
     span = np.array([[[0.0, np.inf]]])
     zones = np.array([[0.0, 0.0, 20.0, 25.0, 20.0, 25.0, 1.0]])
     model = (1, 0, np.full((1, 4), 5.0), table, span, zones, np.full(4, 10.0), np.ones(4), np.zeros(1, dtype=np.bool_),
-             np.ones((1, 4, 1, 4), dtype=np.uint8), 0.0, 0, 100.0, P)
+             np.ones((1, 4, 1, 4), dtype=np.uint8), 0.0, 0, 100.0, P, np.zeros((1, 4, 2)),
+             np.array([[5.0, 1.0, 0.0, 2.0, 1.0, -1.0]]))
     one = np.zeros(1, dtype=np.int64)
     step_batch(states, one, -1, np.full(1, 0.5), *model)
     default_votes(states, one, np.ones(1), 1, 0, table, span, zones, model[6], model[9], model[10], P)

@@ -134,6 +134,7 @@ class RouteTables:
     shared_q: np.ndarray  # (R, R) arc length on q where the shared part begins
     zones: dict = field(default_factory=dict)  # (p, q) -> (enter_p, exit_p, enter_q, exit_q, p_must_yield)
     shared_end_q: np.ndarray | None = None  # (R, R) arc length on q where the shared part ends (inf: never)
+    xy: np.ndarray | None = None  # (R, G, 2) the world position of each grid point of each route [m]
 
     def __post_init__(self):
         if self.shared_end_q is None:
@@ -151,6 +152,7 @@ class RouteTables:
         length = max(r.length for r in network.routes.values()) + 200.0
         grid = np.arange(0.0, length, GRID)
         v_ref = np.stack([np.asarray(v_ref_route(rid, grid), dtype=float) for rid in ids])
+        xy = np.stack([np.stack(network.routes[rid].point_at(grid)[:2], axis=-1) for rid in ids])
         n = len(ids)
         offset = np.full((n, n), np.nan)
         shared_q = np.full((n, n), np.inf)
@@ -181,7 +183,7 @@ class RouteTables:
                 continue
             zones[(p, q)] = (z.enter_a, z.exit_a, z.enter_b, z.exit_b, z.must_yield(z.route_a))
             zones[(q, p)] = (z.enter_b, z.exit_b, z.enter_a, z.exit_a, z.must_yield(z.route_b))
-        return cls(ids, v_ref, offset, shared_q, zones, shared_end_q)
+        return cls(ids, v_ref, offset, shared_q, zones, shared_end_q, xy)
 
     def lookup(self, route_idx: np.ndarray, s: np.ndarray) -> np.ndarray:
         i = np.minimum((s * (1.0 / GRID)).astype(np.int64), self.v_ref.shape[1] - 1)  # s >= 0
@@ -270,6 +272,10 @@ class PlanningContext:
     # tree then observes a vehicle when the ego sees it, or the IOV does after an ACTIVE step. None: the paper's
     # observation (every vehicle of the extended map; those only the IOV's map holds after ACTIVE steps)
     sight: object | None = None
+    # vehicles standing still when the decision is taken, as the extended map shows them: they hide what is behind
+    # them from the ego and the IOV in the tree's observation (with "hypotheses": a parked van hides the pedestrian
+    # in front of it). Rows (x [m], y [m], heading [rad], half length [m], half width [m], index into vehicles or -1)
+    occluders: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
 
 
 class CpodModel(BatchPOMDP):
@@ -301,7 +307,9 @@ class CpodModel(BatchPOMDP):
             sight, sight_inv = _NO_SIGHT, 0.0
         self._kernel_model = (self.m, int(ctx.ego_route), _c(tables.v_ref), _c(tables.offset), _c(tables.shared_span),
                               self._zone_rows, _c(ctx.ego_v_allowed), _c(SPEED_FACTOR), _c(self.coop, np.bool_),
-                              sight, sight_inv, self._iov, float(ctx.goal_s), self._params)
+                              sight, sight_inv, self._iov, float(ctx.goal_s), self._params,
+                              _c(tables.xy if tables.xy is not None else np.zeros((len(tables.route_ids), 1, 2))),
+                              _joint_occluders(ctx.occluders))
 
     # ----------------------------------------------------------------- layout
     def initial_particles(self, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -454,6 +462,13 @@ class CpodModel(BatchPOMDP):
 
 
 _NO_SIGHT = np.zeros((1, 1, 1, 1), dtype=np.uint8)  # the kernels' sight table where the model has none
+
+
+def _joint_occluders(occluders) -> np.ndarray:
+    """The context's occluder rows with their owner as the kernels' joint index (the ego is 0, vehicle j is j + 1)."""
+    rows = np.array(occluders, dtype=np.float64).reshape(-1, 6)
+    rows[:, 5] = np.where(rows[:, 5] >= 0, rows[:, 5] + 1.0, -1.0)
+    return np.ascontiguousarray(rows)
 
 
 def _c(a, dtype=np.float64) -> np.ndarray:

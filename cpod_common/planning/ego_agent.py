@@ -28,7 +28,7 @@ from .map_value import SearchInputs
 from .motion_estimate import AccelerationEstimator, observed_braking
 from ..world.kinematics import PurePursuit
 from ..wire.messages import Control, Decision, PlannerStats, SensingMap, SensorFrame
-from .occluded_vehicles import UnseenVehicles
+from .occluded_vehicles import UnseenVehicles, standing_boxes
 from .planner_config import PlannerConfig
 from ..world.perception import merge_maps, perceived_objects
 from .pomdp.belief import systematic_resample
@@ -249,7 +249,14 @@ class EgoAgent:
         k = self.cfg.num_scenarios * self.cfg.candidates_per_scenario
         extra = self.unseen.vehicles(rng, k, self.beliefs, seen, self.s,
                                      (frame.own.x, frame.own.y), ego_view, self.period, self.cfg.relevance_m)
-        return dataclasses.replace(ctx, vehicles=ctx.vehicles + tuple(extra), sight=self.unseen.sight)
+        vehicles = ctx.vehicles + tuple(extra)
+        index = {v.id: i for i, v in enumerate(vehicles)}
+        # the vehicles standing near the ego hide what is behind them, in the tree's observation as in the belief
+        occluders = [(*standing_boxes([o])[0], index.get(o.id, -1)) for o in objects
+                     if o.id != self.vehicle_id and standing_boxes([o])
+                     and math.hypot(o.x - frame.own.x, o.y - frame.own.y) <= self.cfg.relevance_m]
+        return dataclasses.replace(ctx, vehicles=vehicles, sight=self.unseen.sight,
+                                   occluders=np.array(occluders, dtype=float).reshape(-1, 6))
 
     def _braking(self, vid: str, t: float) -> float:
         """The deceleration ``vid`` is seen braking at, which the model lets it go on with (0: none beyond doubt,

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..world.geometry import segments_cross_box
 from ..world.intention import SPEED_FACTOR
 from ..world.route_visibility import RouteVisibility
 from ..world.scenarios import TrafficSpec
@@ -41,11 +42,14 @@ MIN_EXISTENCE = 0.01  # a lane whose first unseen vehicle exists with less than 
 @dataclass(frozen=True)
 class View:
     """Where someone looked from: an observer on route ``route`` (a RouteVisibility index) at arc length ``s``,
-    and the arc lengths on that route of the vehicles it saw ahead on its own path (they hide what is behind)."""
+    the arc lengths on that route of the vehicles it saw ahead on its own path (they hide what is behind), and the
+    vehicles it saw standing still anywhere, as boxes ``(x, y, heading, half length, half width)`` [m, rad] (a
+    parked van hides what stands in front of it)."""
 
     route: int
     s: float
     blockers: tuple[float, ...] = ()
+    occluders: tuple[tuple[float, float, float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -91,13 +95,17 @@ class _LaneField:
             back = self.x - factor * self.v_ref * dt  # where a vehicle now at x was dt ago
             self.f[i] = np.where(back < 0.0, 1.0, np.interp(back, self.x, self.f[i]))
 
-    def clear(self, view: View, on_observer_route) -> None:
+    def clear(self, view: View, on_observer_route, observer_xy=None) -> None:
         """Nothing unseen is left where ``view`` sees (its sight lines, and not behind one of its blockers)."""
         i = int(view.s / self.vis.step)
         if not 0 <= i < self.vis.points:
             return
         j = np.minimum((self.route_s / self.vis.step).astype(np.int64), self.vis.points - 1)
         seen = self.vis.table[view.route, i, self.rv, j].astype(bool)
+        if view.occluders:
+            ox, oy, _ = observer_xy
+            for box in view.occluders:
+                seen &= ~segments_cross_box(ox, oy, self.points[0], self.points[1], box)
         if view.blockers and on_observer_route is not None:  # the lane is on the observer's path: s there
             s_obs = on_observer_route(self.route_s)
             for b in view.blockers:
@@ -128,7 +136,8 @@ class OccludedTraffic:
         for lane in self.lanes:
             lane.advance(dt)
             for view in views:
-                lane.clear(view, self._on_route(lane, view.route))
+                where = self.network.routes[self.visibility.route_ids[view.route]].point_at(view.s)
+                lane.clear(view, self._on_route(lane, view.route), tuple(float(c) for c in where))
 
     def _on_route(self, lane: _LaneField, route_index: int):
         """Arc length on the observer's route of the lane's points, when the lane is part of that route."""

@@ -21,13 +21,22 @@ import math
 
 import numpy as np
 
-from .cpod_model import ABSENT_S, ModelVehicle
+from .cpod_model import ABSENT_S, GRID, ModelVehicle
+from ..world.geometry import segments_cross_box
 from ..world.intention import SPEED_FACTOR
 from .occluded_traffic import OccludedTraffic, View
 from ..world.route_visibility import RouteVisibility
 
+STANDING_MPS = 0.5  # a vehicle slower than this counts as standing: it hides what is behind it [m/s]
 UNSEEN_PREFIX = "unseen:"  # the id of a lane's hypothesis in the planning context: "unseen:<lane>"
 GAIN_PER_S = 0.8  # how fast an unseen vehicle's speed relaxes toward its intention's (the model's speed_gain) [1/s]
+
+
+def standing_boxes(objects) -> tuple[tuple[float, float, float, float, float], ...]:
+    """The footprints ``(x, y, heading, half length, half width)`` of the world-frame objects slower than
+    :data:`STANDING_MPS` (``Perceived``: a parked vehicle, a queue's tail)."""
+    return tuple((float(o.x), float(o.y), float(o.heading), 0.5 * float(o.length), 0.5 * float(getattr(o, "width", 1.8)))
+                 for o in objects if abs(o.speed) < STANDING_MPS)
 
 
 class UnseenVehicles:
@@ -46,13 +55,14 @@ class UnseenVehicles:
 
     # ------------------------------------------------------------------ the belief
     def view_of(self, route: str, s: float, objects) -> View:
-        """What an observer on ``route`` at ``s`` sees past: the vehicles of its map ahead on its own path."""
+        """What an observer on ``route`` at ``s`` sees past: the vehicles of its map ahead on its own path, and those
+        standing still anywhere (:func:`standing_boxes`)."""
         ahead = []
         for o in objects:
             fix = self.context.locate(o.x, o.y, o.heading)
             if fix is not None and route in fix.route_s and fix.route_s[route] > s:
                 ahead.append(fix.route_s[route])
-        return View(self.tables.route_ids.index(route), s, tuple(sorted(ahead)))
+        return View(self.tables.route_ids.index(route), s, tuple(sorted(ahead)), standing_boxes(objects))
 
     def iov_view(self, iov_map, objects, route_belief: dict[str, float]) -> View | None:
         """The IOV's view from the pose its map carries (its most likely route there), or None off the road."""
@@ -138,4 +148,10 @@ class UnseenVehicles:
             on = s + t.offset[view.route, routes]
             shared = (s >= t.shared_q[view.route, routes]) & (s < t.shared_end_q[view.route, routes])
             out &= ~(shared & (on > b))
+        if view.occluders:  # behind a vehicle standing on the line of sight: hidden
+            g = t.xy.shape[1] - 1
+            ox, oy = t.xy[view.route, min(int(view.s / GRID), g)]
+            where = np.minimum((np.maximum(s, 0.0) / GRID).astype(np.int64), g)
+            for box in view.occluders:
+                out &= ~segments_cross_box(ox, oy, t.xy[routes, where, 0], t.xy[routes, where, 1], box)
         return out

@@ -47,6 +47,7 @@ class Perceived:
     heading: float
     speed: float
     length: float
+    width: float = 1.8  # [m]
 
 
 def along(route: Route, obj: Perceived, params: DriverParams, s_hint: float | None = None) -> float | None:

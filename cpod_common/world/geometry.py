@@ -7,6 +7,7 @@ sensing and map merging can transform whole maps in one call.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -196,3 +197,53 @@ def footprint_gap(corners_a, corners_b) -> float:
     if b.ndim != 2:
         raise ValueError(f"footprint_gap: expected (M, 2) corners, got {b.shape}")
     return float(footprint_gaps(corners_a, b[None])[0])
+
+
+def segment_crosses_box(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, heading: float,
+                        half_length: float, half_width: float) -> bool:
+    """Whether the segment from ``(ax, ay)`` to ``(bx, by)`` passes through the box centred at ``(cx, cy)`` with
+    ``heading`` and the half sizes given [m, rad]: a vehicle standing on a sight line. An end inside the box does
+    not count (an observer or target in it is that box's own vehicle, or touching it). Plain arithmetic only, so
+    that :mod:`cpod_common.planning.cpod_kernels` compiles it as it is (the slab test in the box's frame)."""
+    c, s = math.cos(heading), math.sin(heading)
+    ux, uy = (ax - cx) * c + (ay - cy) * s, -(ax - cx) * s + (ay - cy) * c
+    vx, vy = (bx - cx) * c + (by - cy) * s, -(bx - cx) * s + (by - cy) * c
+    if (abs(ux) < half_length and abs(uy) < half_width) or (abs(vx) < half_length and abs(vy) < half_width):
+        return False
+    t0, t1 = 0.0, 1.0
+    dx, dy = vx - ux, vy - uy
+    for p, q in ((-dx, ux + half_length), (dx, half_length - ux), (-dy, uy + half_width), (dy, half_width - uy)):
+        if p == 0.0:
+            if q < 0.0:
+                return False  # parallel to this slab and outside it
+        else:
+            r = q / p
+            if p < 0.0:
+                t0 = max(t0, r)
+            else:
+                t1 = min(t1, r)
+            if t0 > t1:
+                return False
+    return True
+
+
+def segments_cross_box(ax, ay, bx, by, box) -> np.ndarray:
+    """:func:`segment_crosses_box` for arrays of segments (broadcast) against one box ``(cx, cy, heading,
+    half_length, half_width)``, with numpy."""
+    cx, cy, heading, hl, hw = box
+    c, s = math.cos(heading), math.sin(heading)
+    ax, ay, bx, by = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (ax, ay, bx, by)))
+    ux, uy = (ax - cx) * c + (ay - cy) * s, -(ax - cx) * s + (ay - cy) * c
+    vx, vy = (bx - cx) * c + (by - cy) * s, -(bx - cx) * s + (by - cy) * c
+    inside = ((np.abs(ux) < hl) & (np.abs(uy) < hw)) | ((np.abs(vx) < hl) & (np.abs(vy) < hw))
+    t0, t1 = np.zeros(ax.shape), np.ones(ax.shape)
+    ok = ~inside
+    dx, dy = vx - ux, vy - uy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for p, q in ((-dx, ux + hl), (dx, hl - ux), (-dy, uy + hw), (dy, hw - uy)):
+            parallel = p == 0.0
+            ok &= ~(parallel & (q < 0.0))
+            r = np.where(parallel, 0.0, q / np.where(parallel, 1.0, p))
+            t0 = np.where(~parallel & (p < 0.0), np.maximum(t0, r), t0)
+            t1 = np.where(~parallel & (p > 0.0), np.minimum(t1, r), t1)
+    return ok & (t0 <= t1)

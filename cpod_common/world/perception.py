@@ -191,5 +191,5 @@ def perceived_objects(smap: SensingMap) -> list[Perceived]:
     q = Pose2(*smap.ref_pose)
     local = [(o.x, o.y, o.heading) for o in smap.objects]
     world = otimes(local, q)
-    return [Perceived(o.id, float(w[0]), float(w[1]), float(w[2]), o.speed, o.length)
+    return [Perceived(o.id, float(w[0]), float(w[1]), float(w[2]), o.speed, o.length, o.width)
             for o, w in zip(smap.objects, world)]

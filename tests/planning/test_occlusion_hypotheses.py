@@ -91,9 +91,12 @@ def test_without_the_sight_table_the_hypothesis_is_not_what_active_shows(crossin
     assert deactive - active == pytest.approx(-CpodConfig().r_comm, abs=1e-6)
 
 
-PAPER_DECISIONS = {  # the cpod decisions of seed 5 before the occlusion option existed (commit 2cd8e6d)
+PAPER_DECISIONS = {  # the cpod decisions of seed 5 before the occlusion option existed (commit 2cd8e6d); the single
+    # lane's re-captured on purpose when issue 25 gave it a goal (a longer trial on a shorter road: its first 36
+    # decisions are those of 2cd8e6d, the rest differ from the end of the stop on)
     "t_junction": "C.C.C.C.C.C.C.C.C.C.A.C.C.C.C+D+D+D+D+C+C+C+C+C+C+C+A+C+A+A+A+A+A+A.A.A.A.A.A.C.C.A.A.A.A.C.A.A.A.C.C.",
-    "single_lane": "A.C.C.A.C.C.C.C.C.C.A.C.C.C.C.C.C.C.C.C+D+D+D+D+D+D+D+C+C+C+C+C+C+C+C+C+D+D+C+C+",
+    "single_lane": "A.C.C.A.C.C.C.C.C.C.A.C.C.C.C.C.C.C.C.C+D+D+D+D+D+D+D+C+C+C+C+C+C+C+C+C+C+D+C+C+A+C+A+C+C+A+A+A+A+A"
+                   "+A+A+A+A+A.A.A.A.A.A.A.A.A.C.C.C.C.C.C.C.C.C.C.C.",
 }
 
 

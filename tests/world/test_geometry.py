@@ -1,6 +1,8 @@
+import math
+
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cpod_common.world.geometry import Pose2, box_corners, boxes_overlap, otimes, relative_pose, to_frame, transform_points, wrap_angle
@@ -138,3 +140,40 @@ def test_polygons_of_other_corner_counts():
     hexagon = np.array([[np.cos(k * np.pi / 3), np.sin(k * np.pi / 3)] for k in range(6)]) + [4.0, 0.0]
     assert footprint_gaps(square, np.stack([hexagon, hexagon + [0.0, 10.0]])) == pytest.approx(
         [2.0, np.hypot(4.0 - np.cos(np.pi / 3) - 1.0, 10.0 - np.sin(np.pi / 3) - 1.0)])
+
+
+def test_a_box_on_a_sight_line_blocks_it_and_one_beside_it_does_not():
+    from cpod_common.world.geometry import segment_crosses_box, segments_cross_box
+
+    van = (10.0, 0.0, 0.0, 3.0, 1.1)  # 6 m by 2.2 m, along x
+    assert segment_crosses_box(0.0, 0.0, 20.0, 0.0, *van)  # straight through
+    assert segment_crosses_box(0.0, -3.0, 20.0, 3.0, *van)  # diagonally through its middle
+    assert not segment_crosses_box(0.0, 2.0, 20.0, 2.0, *van)  # passes beside it
+    assert not segment_crosses_box(0.0, 0.0, 5.0, 0.0, *van)  # ends before it
+    assert not segment_crosses_box(0.0, 0.0, 10.0, 0.5, *van)  # ends inside it: its own vehicle
+    turned = (10.0, 0.0, math.pi / 2, 3.0, 1.1)  # across the line now: 2.2 m along x
+    assert segment_crosses_box(0.0, 2.5, 20.0, 2.5, *turned) and not segment_crosses_box(0.0, 3.5, 20.0, 3.5, *turned)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-30, 30), min_size=4, max_size=4), st.floats(-30, 30), st.floats(-30, 30),
+       st.floats(-math.pi, math.pi), st.floats(0.2, 5.0), st.floats(0.2, 3.0))
+def test_the_array_test_agrees_with_the_scalar_one_and_with_sampling(ends, cx, cy, heading, hl, hw):
+    from cpod_common.world.geometry import segment_crosses_box, segments_cross_box
+
+    ax, ay, bx, by = ends
+    box = (cx, cy, heading, hl, hw)
+    one = segment_crosses_box(ax, ay, bx, by, *box)
+    assert bool(segments_cross_box(np.array([ax]), np.array([ay]), np.array([bx]), np.array([by]), box)[0]) == one
+    # sampled along the segment: some inner point is inside the box (with a margin, where the answer is clear)
+    t = np.linspace(0.0, 1.0, 2001)
+    x, y = ax + t * (bx - ax), ay + t * (by - ay)
+    c, s = math.cos(heading), math.sin(heading)
+    u, w = (x - cx) * c + (y - cy) * s, -(x - cx) * s + (y - cy) * c
+    ends_in = (abs(u[0]) < hl and abs(w[0]) < hw) or (abs(u[-1]) < hl and abs(w[-1]) < hw)
+    deep = np.any((np.abs(u) < hl - 0.05) & (np.abs(w) < hw - 0.05))
+    clear = not np.any((np.abs(u) < hl + 0.05) & (np.abs(w) < hw + 0.05))
+    if not ends_in and deep:
+        assert one
+    if clear:
+        assert not one
