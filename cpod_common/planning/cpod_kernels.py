@@ -234,7 +234,7 @@ def _scratch(k1):
 
 @compiled
 def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop,
-               sight, sight_inv, iov, goal_s, P, xy, occl, reward, obs, terminal, work):
+               sight, sight_inv, iov, goal_s, P, xy, occl, sw, reward, obs, terminal, work):
     """Step each particle ``i`` with ``todo[i]`` under its action ``act[i]`` (``3 * a_cpod + a_acc``, or ``a_acc``
     with ``a_cpod`` pinned to ``pin`` >= 0): writes ``nxt[i]``, ``reward[i]``, ``obs[i]`` and ``terminal[i]``.
 
@@ -293,8 +293,9 @@ def _step_rows(cur, nxt, todo, act, pin, u, m, ego_route, v_ref, offset, shared,
             nxt[i, c + 1] = V1[j + 1]
             nxt[i, c + 2] = cur[i, c + 2]
             # the tracker's switching, where the model has it: a vehicle may change its mind mid-horizon (a car
-            # ahead that suddenly stops), with probability intention_switch a step, to one of the other three
-            if P[P_SWITCH] > 0.0 and _uniform(ui, 2 * m + 1 + j) < P[P_SWITCH]:
+            # ahead that suddenly stops), with its chance sw[j] a step (intention_switch, pedestrian_switch for a
+            # pedestrian), to one of the other three
+            if sw[j] > 0.0 and _uniform(ui, 2 * m + 1 + j) < sw[j]:
                 nxt[i, c + 2] = (I[j + 1] + 1 + np.int64(3.0 * _uniform(ui, 3 * m + 1 + j))) % 4
             nxt[i, c + 3] = cur[i, c + 3]
             b = cur[i, c + 4]
@@ -458,7 +459,7 @@ def _split_groups(groups, obs, alive, slot_group, slot_obs, slot_label):
 
 @compiled
 def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor, coop, sight,
-               sight_inv, iov, goal_s, P, xy, occl):
+               sight_inv, iov, goal_s, P, xy, occl, sw):
     """Step every particle under its own action (``3 * a_cpod + a_acc``, or ``a_acc`` with ``a_cpod`` pinned to
     ``pin`` >= 0); returns ``(next_states, rewards, obs_keys, terminal)``."""
     n = states.shape[0]
@@ -467,7 +468,7 @@ def step_batch(states, actions, pin, u, m, ego_route, v_ref, offset, shared, zon
     obs = np.empty(n, dtype=np.int64)
     terminal = np.empty(n, dtype=np.bool_)
     _step_rows(states, nxt, np.ones(n, dtype=np.bool_), actions, pin, u, m, ego_route, v_ref, offset, shared, zones,
-               allowed, speed_factor, coop, sight, sight_inv, iov, goal_s, P, xy, occl, reward, obs, terminal,
+               allowed, speed_factor, coop, sight, sight_inv, iov, goal_s, P, xy, occl, sw, reward, obs, terminal,
                _scratch(m + 1))
     return nxt, reward, obs, terminal
 
@@ -536,7 +537,7 @@ def _twins(states, u):
 
 @compiled
 def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset, shared, zones, allowed,
-             speed_factor, coop, sight, sight_inv, iov, goal_s, P, xy, occl):
+             speed_factor, coop, sight, sight_inv, iov, goal_s, P, xy, occl, sw):
     """The default policy's rollouts of every particle for ``len(u)`` steps (``u``: ``(T, N)`` stream numbers),
     closed by the brake-and-wait tail value; returns ``(discounted values, first actions)`` per particle.
 
@@ -587,7 +588,7 @@ def rollouts(states, groups, weights, u, gamma, pin, m, ego_route, v_ref, offset
                 follows[i] = False  # a different action: from here on it steps on its own
             todo[i] = alive[i] and not follows[i]
         _step_rows(cur, nxt, todo, vote, pin, u[t], m, ego_route, v_ref, offset, shared, zones, allowed, speed_factor,
-                   coop, sight, sight_inv, iov, goal_s, P, xy, occl, reward, obs, ends, work)
+                   coop, sight, sight_inv, iov, goal_s, P, xy, occl, sw, reward, obs, ends, work)
         any_alive = False
         for i in range(n):
             if not alive[i]:
@@ -656,7 +657,7 @@ def warm_up() -> None:
     zones = np.array([[0.0, 0.0, 20.0, 25.0, 20.0, 25.0, 1.0]])
     model = (1, 0, np.full((1, 4), 5.0), table, span, zones, np.full(4, 10.0), np.ones(4), np.zeros(1, dtype=np.bool_),
              np.ones((1, 4, 1, 4), dtype=np.uint8), 0.0, 0, 100.0, P, np.zeros((1, 4, 2)),
-             np.array([[5.0, 1.0, 0.0, 2.0, 1.0, -1.0]]))
+             np.array([[5.0, 1.0, 0.0, 2.0, 1.0, -1.0]]), np.zeros(1))
     one = np.zeros(1, dtype=np.int64)
     step_batch(states, one, -1, np.full(1, 0.5), *model)
     default_votes(states, one, np.ones(1), 1, 0, table, span, zones, model[6], model[9], model[10], P)

@@ -93,6 +93,9 @@ class CpodConfig:
     # intention while planning, which occlusion "paper" keeps; "hypotheses" plans with a scenario's own value, else
     # with the tracker's switch_prob (EgoAgent) [-]
     intention_switch: float = 0.0
+    # the same for a pedestrian ("hypotheses" only; negative: intention_switch): a road user under 1 m long, or one
+    # of a pedestrian [[traffic]] lane [-]
+    pedestrian_switch: float = -1.0
     # a vehicle seen braking goes on braking in the prediction; brake_hold_s = 0: it does not (the paper's obstacle
     # state, speed only). What counts as braking is motion_estimate.observed_braking; each particle draws how hard
     # from a normal of brake_spread around the estimate; the four were chosen by the prediction error of observed
@@ -213,6 +216,7 @@ class ModelVehicle:
     # from instead of the fields above; s = ABSENT_S where a draw holds no vehicle
     samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
     braking: float = 0.0  # the deceleration it was seen braking at, which the model lets it go on with [m/s², ≤ 0]
+    pedestrian: bool = False  # a road user under 1 m long (or a hypothesis of a pedestrian lane): its own switch rate
 
 
 @dataclass(frozen=True)
@@ -309,7 +313,13 @@ class CpodModel(BatchPOMDP):
                               self._zone_rows, _c(ctx.ego_v_allowed), _c(SPEED_FACTOR), _c(self.coop, np.bool_),
                               sight, sight_inv, self._iov, float(ctx.goal_s), self._params,
                               _c(tables.xy if tables.xy is not None else np.zeros((len(tables.route_ids), 1, 2))),
-                              _joint_occluders(ctx.occluders))
+                              _joint_occluders(ctx.occluders), self._switch_rates())
+
+    def _switch_rates(self) -> np.ndarray:
+        """Each vehicle's chance a step to change its intention, in the order of ``ctx.vehicles``."""
+        c = self.cfg
+        walker = c.intention_switch if c.pedestrian_switch < 0 else c.pedestrian_switch
+        return np.array([walker if v.pedestrian else c.intention_switch for v in self.ctx.vehicles], dtype=np.float64)
 
     # ----------------------------------------------------------------- layout
     def initial_particles(self, k: int, rng: np.random.Generator) -> np.ndarray:

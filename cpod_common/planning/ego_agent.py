@@ -40,6 +40,7 @@ MODES = ("cpod", "cpwo", "cpw", "rule")
 PLANNER_STREAM = 2  # decision k's generators are seeded with [seed, PLANNER_STREAM, tick]
 UNSEEN_STREAM = 3  # ... and the draws of its unseen vehicles with [seed, UNSEEN_STREAM, tick]
 BEHAVIOUR_STREAM = 4  # ... and the streams that weigh particles by the IOV's behaviour with [seed, 4, tick]
+PEDESTRIAN_M = 1.0  # a road user shorter than this is a pedestrian: it changes its mind at its own rate [m]
 ACCEL_SPREAD = 0.3  # beyond the speeds' noise, how far the IOV's acceleration may stray from the model's [m/s²]
 
 
@@ -77,13 +78,16 @@ class EgoAgent:
                                              self.cfg.search_depth)
         # a vehicle's intention while planning: constant with the paper's model (its §IV-B); beyond the paper, with
         # "hypotheses", it switches with the scenario's own [planner.model] intention_switch, else the tracker's
+        walker = self.cfg.model.pedestrian_switch
         if self.cfg.occlusion == "paper":
-            switch = 0.0
+            switch = walker = 0.0
         elif "intention_switch" in scenario.planner.get("model", {}):
             switch = self.cfg.model.intention_switch
         else:
             switch = self.cfg.belief.switch_prob
-        self.cfg = dataclasses.replace(self.cfg, model=dataclasses.replace(self.cfg.model, intention_switch=switch))
+        self.cfg = dataclasses.replace(self.cfg, model=dataclasses.replace(self.cfg.model, intention_switch=switch,
+                                                                            pedestrian_switch=walker))
+        self.pedestrians: set[str] = set()  # the road users seen under PEDESTRIAN_M long
         self.beliefs = BeliefTracker(self.context, self.vehicle_id, self.cfg.belief)
         self.unseen = (UnseenVehicles(scenario, self.context, self.tables, spec.route, self.cfg.track_memory_s)
                        if self.cfg.occlusion == "hypotheses" else None)
@@ -160,6 +164,7 @@ class EgoAgent:
         search. Called once per decision tick (it advances the beliefs); :meth:`decide` calls it."""
         own_ids = {o.id for o in frame.map.objects}
         merged = self.extended_map(frame)
+        self.pedestrians |= {o.id for o in merged.objects if o.length < PEDESTRIAN_M}
         if merged is not frame.map:  # the IOV's map adds speeds of what only it sees, at its own time
             for o in self.last_iov_map.objects:
                 if o.id not in own_ids:
@@ -248,7 +253,8 @@ class EgoAgent:
         seen = {o.id for o in objects}
         k = self.cfg.num_scenarios * self.cfg.candidates_per_scenario
         extra = self.unseen.vehicles(rng, k, self.beliefs, seen, self.s,
-                                     (frame.own.x, frame.own.y), ego_view, self.period, self.cfg.relevance_m)
+                                     (frame.own.x, frame.own.y), ego_view, self.period, self.cfg.relevance_m,
+                                     self.pedestrians)
         vehicles = ctx.vehicles + tuple(extra)
         index = {v.id: i for i, v in enumerate(vehicles)}
         # the vehicles standing near the ego hide what is behind them, in the tree's observation as in the belief
@@ -284,7 +290,7 @@ class EgoAgent:
                 o.id, tuple(self.tables.route_ids.index(r) for r in routes),
                 tuple(probs[r] for r in routes), tuple(where.route_s[r] for r in routes),
                 max(o.speed, 0.0), tuple(self.beliefs.belief(o.id)), o.id not in own_ids,
-                braking=self._braking(o.id, frame.t)))
+                braking=self._braking(o.id, frame.t), pedestrian=o.id in self.pedestrians))
         iov_slot = next((i for i, v in enumerate(vehicles) if v.id == self.iov), None)
         return PlanningContext(self.route_index, self.s, max(own.speed, 0.0), self.goal_s, self.allowed,
                                tuple(vehicles), iov_slot, self.ego_value)

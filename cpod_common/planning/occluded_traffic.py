@@ -63,6 +63,7 @@ class Hypotheses:
     v: np.ndarray  # (K,) [m/s]
     intention: np.ndarray  # (K,) int (Intention)
     existence: float  # the probability that any unseen vehicle is in the window, 1 - exp(-Λ)
+    kind: str = "car"  # the lane's road users (its [[traffic]] kind)
 
 
 class _LaneField:
@@ -179,5 +180,5 @@ class OccludedTraffic:
             intention = np.minimum((u[None, :] > np.cumsum(probs, axis=0)).sum(axis=0), 3)
             v = SPEED_FACTOR[intention] * lane.v_ref[idx]
             out.append(Hypotheses(lane.spec.lane, lane.route_id, exists, lane.route_s[idx], v, intention,
-                                  float(existence)))
+                                  float(existence), lane.spec.kind))
         return out

@@ -17,6 +17,7 @@ clears what the ego sees, and what the IOV sees when its map has arrived (from t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -79,8 +80,10 @@ class UnseenVehicles:
 
     # ------------------------------------------------------------------ the planner's vehicles
     def vehicles(self, rng: np.random.Generator, k: int, tracker, seen: set[str], ego_s: float,
-                 ego_xy: tuple[float, float], ego_view: View, period_s: float, reach_m: float) -> list[ModelVehicle]:
-        """The unseen vehicles for this decision: tracked ones, then one hypothesis per traffic lane."""
+                 ego_xy: tuple[float, float], ego_view: View, period_s: float, reach_m: float,
+                 pedestrians: set[str] = frozenset()) -> list[ModelVehicle]:
+        """The unseen vehicles for this decision: tracked ones (``pedestrians``: those seen to be pedestrians), then
+        one hypothesis per traffic lane (a pedestrian where the lane's ``kind`` says so)."""
         out = []
         for vid in tracker.ids:
             if vid in seen or vid == tracker.ego_id:
@@ -90,7 +93,7 @@ class UnseenVehicles:
                 continue
             veh = self._tracked(rng, k, vid, tracker, unseen * period_s, ego_view, ego_xy, reach_m)
             if veh is not None:
-                out.append(veh)
+                out.append(dataclasses.replace(veh, pedestrian=vid in pedestrians))
         if self.traffic is not None:
             for h in self.traffic.sample(rng, k, ego_s, ego_xy, reach_m):
                 r = self.tables.route_ids.index(h.route)
@@ -98,7 +101,8 @@ class UnseenVehicles:
                 v = np.where(h.exists, h.v, 0.0)
                 out.append(ModelVehicle(UNSEEN_PREFIX + h.lane, (r,), (1.0,), (float(np.median(h.s)),), 0.0,
                                         (0.25, 0.25, 0.25, 0.25), False,
-                                        (np.full(k, r, dtype=np.int64), s, v, h.intention.astype(np.int64))))
+                                        (np.full(k, r, dtype=np.int64), s, v, h.intention.astype(np.int64)),
+                                        pedestrian=h.kind == "pedestrian"))
         return out
 
     def _tracked(self, rng, k, vid, tracker, dt, ego_view: View, ego_xy, reach_m) -> ModelVehicle | None:

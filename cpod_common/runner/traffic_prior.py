@@ -252,6 +252,8 @@ class TrialEvidence:
     lanes: dict[str, LaneEvidence]
     switches: int
     vehicle_steps: int
+    pedestrian_switches: int = 0  # the same, of the pedestrians alone (the others' are switches, vehicle_steps)
+    pedestrian_steps: int = 0
 
 
 def trial_evidence(parts: BeliefParts, seed: int, reach_m: float | None = None, trial=None) -> TrialEvidence:
@@ -265,9 +267,11 @@ def trial_evidence(parts: BeliefParts, seed: int, reach_m: float | None = None, 
     sim = Simulation(sc, seed, agents=agents, trial=drawn)
     observer.world = sim.world
     sim.run()
-    others = [v.id for v in sc.vehicles if v.id != sc.ego.id]
+    others = [v.id for v in sc.vehicles if v.id != sc.ego.id and v.kind != "pedestrian"]
+    walkers = [v.id for v in sc.vehicles if v.id != sc.ego.id and v.kind == "pedestrian"]
     switches, steps = switch_counts(drawn, others, sim.world.t, parts.step_s)
-    return TrialEvidence(seed, observer.evidence, switches, steps)
+    walker_switches, walker_steps = switch_counts(drawn, walkers, sim.world.t, parts.step_s)
+    return TrialEvidence(seed, observer.evidence, switches, steps, walker_switches, walker_steps)
 
 
 # ------------------------------------------------------------------------------------------- all seeds
@@ -292,17 +296,25 @@ class TrafficPrior:
     lanes: list[LaneFit]
     switches: int
     vehicle_steps: int
+    pedestrian_switches: int = 0
+    pedestrian_steps: int = 0
 
     @property
     def switch_rate(self) -> float:
+        """Of the vehicles that are not pedestrians (``[planner.model] intention_switch``)."""
         return self.switches / self.vehicle_steps if self.vehicle_steps else 0.0
+
+    @property
+    def pedestrian_switch_rate(self) -> float | None:
+        """Of the pedestrians (``[planner.model] pedestrian_switch``); None without any."""
+        return self.pedestrian_switches / self.pedestrian_steps if self.pedestrian_steps else None
 
 
 def traffic_prior(scenario, seeds, reach_m: float | None = None, pseudo_count: float = PSEUDO_COUNT) -> TrafficPrior:
     """The evidence of every seed, summed, and the prior that maximises its likelihood per lane."""
     parts = BeliefParts(scenario)
     total = {t.lane: LaneEvidence(t.lane) for t in scenario.traffic}
-    switches = steps = 0
+    switches = steps = walker_switches = walker_steps = 0
     for seed in seeds:
         one = trial_evidence(parts, seed, reach_m)
         for lane, ev in one.lanes.items():
@@ -314,12 +326,14 @@ def traffic_prior(scenario, seeds, reach_m: float | None = None, pseudo_count: f
             acc.floored += ev.floored
         switches += one.switches
         steps += one.vehicle_steps
+        walker_switches += one.pedestrian_switches
+        walker_steps += one.pedestrian_steps
     fits = []
     for spec in scenario.traffic:
         ev = total[spec.lane]
         w = fit_weights(ev.counts, ev.mass_m, pseudo_count)
         fits.append(LaneFit(ev, (spec.density_per_km, np.asarray(spec.intentions)), density_for(w, ev.n, ev.mass_m), w))
-    return TrafficPrior(fits, switches, steps)
+    return TrafficPrior(fits, switches, steps, walker_switches, walker_steps)
 
 
 # ------------------------------------------------------------------------------------------- the command
@@ -344,15 +358,23 @@ def render(scenario, prior: TrafficPrior, command: str, seeds_text: str, reach_m
                   f"  field mass in the window, summed over decisions [m]: {_per_intention(ev.mass_m, '.0f')}",
                   f"  log-likelihood {fit.best:.2f} at the optimum, {fit.at_current:.2f} at the scenario's "
                   f"{fit.current[0]:g} /km {{{_weights_text(fit.current[1])}}}"]
-    lines.append(f"switch rate {prior.switch_rate:.4f} a {PlannerConfig.from_table(scenario.planner).model.step_s:g} s "
-                 f"step ({prior.switches} changes in {prior.vehicle_steps} vehicle-steps)")
+    step_s = PlannerConfig.from_table(scenario.planner).model.step_s
+    lines.append(f"switch rate {prior.switch_rate:.4f} a {step_s:g} s step ({prior.switches} changes in "
+                 f"{prior.vehicle_steps} vehicle-steps, pedestrians apart)")
+    if prior.pedestrian_switch_rate is not None:
+        lines.append(f"pedestrian switch rate {prior.pedestrian_switch_rate:.4f} a {step_s:g} s step "
+                     f"({prior.pedestrian_switches} changes in {prior.pedestrian_steps} pedestrian-steps)")
     lines += ["", f"# chosen by the likelihood of the unseen traffic on development seeds {seeds_text} ({command})"]
     for fit in prior.lanes:
         lines += ["[[traffic]]", f'lane = "{fit.evidence.lane}"',
                   f"density_per_km = {fit.density_per_km:.1f}" if math.isfinite(fit.density_per_km)
                   else "# density_per_km: not identified (vehicles where the window never held field mass)",
-                  f"intention = {{ {_weights_text(fit.weights)} }}", ""]
+                  f"intention = {{ {_weights_text(fit.weights)} }}"]
+        kind = next((t.kind for t in scenario.traffic if t.lane == fit.evidence.lane), "car")
+        lines += ([f'kind = "{kind}"'] if kind != "car" else []) + [""]
     lines += ["[planner.model]", f"intention_switch = {prior.switch_rate:.3g}"]
+    if prior.pedestrian_switch_rate is not None:
+        lines.append(f"pedestrian_switch = {prior.pedestrian_switch_rate:.3g}")
     return "\n".join(lines)
 
 

@@ -296,6 +296,7 @@ class TrafficSpec:
     lane: str
     density_per_km: float  # a Poisson stream of this many vehicles per km of lane [1/km]
     intentions: tuple[float, float, float, float]  # each one's intention, weights over Intention (normalised)
+    kind: str = "car"  # what road users they are (KINDS)
 
 
 @dataclass(frozen=True)
@@ -516,6 +517,8 @@ SCHEMA: dict[str, TableSpec] = {spec.path: spec for spec in (
               lo=0.0, hi=1000.0),
         Field("intention", TABLE, "each assumed vehicle's intention prior (default: NORMAL); its keys are those of "
                                   "a vehicle's", table="vehicles[].intention"),
+        Field("kind", CHOICE, "what road users they are (a pedestrian changes its mind at [planner.model] "
+                              "pedestrian_switch)", default="car", choices=KINDS),
     )),
     TableSpec("routes[]", "A route: lanes in driving order; two routes that cross or merge share a conflict zone.", (
         Field("id", ID, "the route's id, for vehicles", required=True),
@@ -715,7 +718,7 @@ def from_data(raw: dict, path: Path) -> Scenario:
         if lane not in lane_ids:
             t.fail(f"unknown lane {lane!r}", "lane")
         density = t.num("density_per_km")
-        traffic.append(TrafficSpec(lane, density, _intentions(t)))
+        traffic.append(TrafficSpec(lane, density, _intentions(t), t.str_("kind")))
         t.done()
     _unique(top, "traffic", [x.lane for x in traffic])
 

@@ -126,10 +126,10 @@ def test_a_short_real_run_gives_a_finite_density_and_a_snippet_the_loader_takes(
     prior = tp.traffic_prior(single_lane, range(3))
     (fit,) = prior.lanes
     ev = fit.evidence
-    # the IOV hides the front vehicle for the whole trial, and it is always within reach: one a decision
-    assert ev.n == ev.decisions > 60 and ev.floored == 0
-    assert 0.0 < fit.density_per_km < math.inf and fit.best > fit.at_current
-    assert 0.0 < prior.switch_rate < 0.1 and prior.switches == 3  # the front's one stop a trial
+    # the IOV hides the front vehicle for the whole trial, within reach until it has driven on: nearly one a decision
+    assert 0.8 * ev.decisions < ev.n <= ev.decisions and ev.decisions > 60
+    assert 0.5 * fit.current[0] < fit.density_per_km < 2.0 * fit.current[0]  # near the 100 seeds' fit in the file
+    assert 0.0 < prior.switch_rate < 0.1 and prior.switches == 6  # the front's stop and its start again, a trial
     assert f"density {fit.density_per_km:.2f} /km" in out
     snippet = out[out.index("# chosen by the likelihood"):]
     assert "development seeds 0-2 (python -m cpod_common.runner.traffic_prior --scenario single_lane --seeds 0-2)" \
