@@ -7,7 +7,9 @@ vehicles and plans with DESPOT. Between decisions it holds ``a_acc`` and steers 
 Modes, for the paper's comparison (§V-B):
 - ``cpod``: the POMDP decides both ``a_acc`` and ``a_cpod``;
 - ``cpwo``: never ACTIVE; ``cpw``: always ACTIVE (the POMDP still chooses ``a_acc``, with ``a_cpod`` pinned);
-- ``rule``: ACTIVE while the IOV decelerates or its NORMAL belief is under 0.5; ``a_acc`` from the POMDP.
+- ``rule``: ACTIVE while the IOV decelerates (by more than ``[planner] rule_slowing_mps`` between decisions) or
+  its NORMAL belief is under ``rule_normal_below`` (0.25 m/s, 0.5); ``a_acc`` from the POMDP;
+- ``periodic``: ACTIVE on every n-th decision (``[planner] periodic_every``), else DEACTIVE; ``a_acc`` from the POMDP.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from .pomdp.despot import Despot, DespotConfig
 from .road_context import RoadContext
 from ..world.scenarios import Scenario, VehicleInit
 
-MODES = ("cpod", "cpwo", "cpw", "rule")
+MODES = ("cpod", "cpwo", "cpw", "rule", "periodic")
 PLANNER_STREAM = 2  # decision k's generators are seeded with [seed, PLANNER_STREAM, tick]
 UNSEEN_STREAM = 3  # ... and the draws of its unseen vehicles with [seed, UNSEEN_STREAM, tick]
 BEHAVIOUR_STREAM = 4  # ... and the streams that weigh particles by the IOV's behaviour with [seed, 4, tick]
@@ -102,6 +104,7 @@ class EgoAgent:
         self.last_search: SearchInputs | None = None  # what the last decision's search started from
         self.last_iov_map: SensingMap | None = None
         self._prev_iov_speed: float | None = None
+        self._decisions = 0  # decisions made so far ("periodic" pins by their count)
         self.v2v_bytes = 0
         self.unavailable: set[str] = set()  # sources whose link is gone (docs/faults.md)
 
@@ -185,21 +188,25 @@ class EgoAgent:
         return self.last_search
 
     def _pinned_cpod(self, objects) -> int | None:
+        k, self._decisions = self._decisions, self._decisions + 1  # this decision's index, from 0
         if self.iov is not None and self.iov in self.unavailable:
             return DEACTIVE  # nothing can come from it: on-board perception only
         if self.mode == "cpwo":
             return DEACTIVE
         if self.mode == "cpw":
             return ACTIVE
+        if self.mode == "periodic":
+            return ACTIVE if k % self.cfg.periodic_every == 0 else DEACTIVE
         if self.mode == "rule":
             iov = next((o for o in objects if o.id == self.iov), None)
             if iov is None:
                 self._prev_iov_speed = None
                 return DEACTIVE
-            decelerating = self._prev_iov_speed is not None and iov.speed < self._prev_iov_speed - 0.25
+            decelerating = (self._prev_iov_speed is not None
+                            and iov.speed < self._prev_iov_speed - self.cfg.rule_slowing_mps)
             self._prev_iov_speed = iov.speed
             normal = self.beliefs.belief(iov.id)[Intention.NORMAL]
-            return ACTIVE if decelerating or normal < 0.5 else DEACTIVE
+            return ACTIVE if decelerating or normal < self.cfg.rule_normal_below else DEACTIVE
         return None
 
     def _update_unseen(self, frame: SensorFrame, merged: SensingMap, merged_objects):

@@ -8,6 +8,7 @@ know the planner; :func:`checked` and :func:`load_scenario` validate it here, wi
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 
@@ -43,6 +44,11 @@ class PlannerConfig:
     # "hypotheses": the search's K particles are resampled from M·K candidates weighed by the IOV's behaviour
     # (sampling-importance-resampling), so that the few draws that explain its braking are not lost among K
     candidates_per_scenario: int = 1  # M; 1: the K draws and their weights go to the search as they are
+    # the fixed policies of a_cpod (the ego's modes "rule" and "periodic"; the POMDP still plans a_acc). Every
+    # belief keeps a floor (the tracker's min_prob), so rule_normal_below = 1 is ACTIVE whenever the IOV is seen
+    rule_normal_below: float = 0.5  # "rule": ACTIVE while the IOV's NORMAL belief is under this [-]
+    rule_slowing_mps: float = 0.25  # "rule": also ACTIVE while the IOV slows by more than this, decision to decision [m/s]
+    periodic_every: int = 4  # "periodic": ACTIVE on decisions k = 0, n, 2n, ... (k = 0: the ego's first) [-]
     model: CpodConfig = field(default_factory=CpodConfig)
     belief: BeliefConfig = field(default_factory=BeliefConfig)
 
@@ -65,12 +71,26 @@ class PlannerConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"planner.{k}: expected a number, got {v!r}")
             kw[k] = int(v) if isinstance(default, int) or k == "max_trials" else float(v)
+        _check_policies(table)
         if kw.get("candidates_per_scenario", 1) < 1:
             got = kw["candidates_per_scenario"]
             raise ValueError(f"planner.candidates_per_scenario: expected at least 1, got {got}")
         if kw.get("max_trials", 1) is not None and kw.get("max_trials", 1) <= 0:
             kw["max_trials"] = None  # 0 in a file means: use the wall-time budget
         return cls(model=model, belief=belief, **kw)
+
+
+def _check_policies(table: dict) -> None:
+    """The fixed policies' settings (numbers already): a NORMAL belief threshold within [0, 1], a speed drop of at
+    least 0 m/s, a period of a whole number of decisions, at least 1."""
+    if "rule_normal_below" in table and not 0.0 <= table["rule_normal_below"] <= 1.0:
+        raise ValueError(f"planner.rule_normal_below: expected a belief within [0, 1], got {table['rule_normal_below']!r}")
+    if "rule_slowing_mps" in table and not 0.0 <= table["rule_slowing_mps"] < math.inf:
+        raise ValueError(f"planner.rule_slowing_mps: expected a speed drop of at least 0 m/s, "
+                         f"got {table['rule_slowing_mps']!r}")
+    n = table.get("periodic_every", 1)
+    if not (math.isfinite(n) and float(n).is_integer() and n >= 1):
+        raise ValueError(f"planner.periodic_every: expected a whole number of decisions, at least 1, got {n!r}")
 
 
 def _belief_config(table: dict) -> BeliefConfig:

@@ -38,13 +38,15 @@ def _int(kind: str, lo: int):
 
 def add_subcommands(subparsers) -> None:
     """Add ``eval`` and ``report`` to the ``cpod`` command's subparsers; each sets ``handler``."""
-    from .evaluation import PROGRESS_EVERY_S, default_jobs
+    from .evaluation import DEFAULT_MODES, PROGRESS_EVERY_S, default_jobs
+    from .service_agents import EGO_MODES
 
     ev = subparsers.add_parser("eval", help="many trials per ego mode, paired by seed: trials.csv, summary.json",
                                description="Run N paired trials of a scenario per ego mode (trial i: seed S+i) "
                                            "and write DIR/trials.csv, DIR/summary.json and DIR/traces/.")
     ev.add_argument("--scenario", default="t_junction", help="a scenario name (see `cpod scenarios`) or a TOML path")
-    ev.add_argument("--modes", default="cpod,cpwo,cpw,rule", help="comma-separated ego modes")
+    ev.add_argument("--modes", default=",".join(DEFAULT_MODES),
+                    help=f"comma-separated ego modes, of {', '.join(EGO_MODES)}")
     ev.add_argument("--trials", type=_int("a positive number of trials", 1), default=4, help="trials per mode")
     ev.add_argument("--jobs", type=_int("at least 1 job", 1), default=default_jobs(),
                     help="parallel worker processes")
@@ -118,15 +120,16 @@ def _pct(share) -> str:
 def print_summary(summary: dict, out: Path) -> None:
     """The per-mode tables (safety and bytes; the hazard and progress), the end reasons and the paired lines."""
     modes = summary["modes"]
-    print(f"{'mode':6s} {'n':>4s}  {'BOC [m]':20s} {'MOC [m]':20s} {'collisions':18s} {'ACTIVE share':18s} "
+    w = max([6] + [len(m) for m in modes])  # "periodic" is wider than the paper's modes
+    print(f"{'mode':{w}s} {'n':>4s}  {'BOC [m]':20s} {'MOC [m]':20s} {'collisions':18s} {'ACTIVE share':18s} "
           f"{'V2V [kB/trial]':22s} reached goal")
     for m, e in modes.items():
-        print(f"{m:6s} {e['trials']:4d}  {_fmt(e['boc_m']):20s} {_fmt(e['moc_m']):20s} {_share(e['collision_share']):18s} "
+        print(f"{m:{w}s} {e['trials']:4d}  {_fmt(e['boc_m']):20s} {_fmt(e['moc_m']):20s} {_share(e['collision_share']):18s} "
               f"{_fmt(e['active_share']):18s} {_fmt(e['v2v_bytes'], 1, KB):22s} {e['reached_goal']}/{e['trials']}")
-    print(f"{'mode':6s} {'n':>4s}  {'hazard clearance [m]':22s} {'hazard BOC [m]':22s} {'time to goal [s]':22s} "
+    print(f"{'mode':{w}s} {'n':>4s}  {'hazard clearance [m]':22s} {'hazard BOC [m]':22s} {'time to goal [s]':22s} "
           f"{'mean speed [m/s]':22s} {'distance [m]':22s} ego collisions")
     for m, e in modes.items():
-        print(f"{m:6s} {e['trials']:4d}  {_fmt(e['hazard_clearance_m']):22s} {_fmt(e['hazard_boc_m']):22s} "
+        print(f"{m:{w}s} {e['trials']:4d}  {_fmt(e['hazard_clearance_m']):22s} {_fmt(e['hazard_boc_m']):22s} "
               f"{_fmt(e['time_to_goal_s'], 1):22s} {_fmt(e['mean_speed_mps']):22s} {_fmt(e['distance_m'], 1):22s} "
               f"{_share(e['ego_collision_share'])}")
     print(f"95% intervals: {summary['interval']}")
@@ -142,12 +145,13 @@ def print_summary(summary: dict, out: Path) -> None:
     pairs = summary.get("pairs", {})
     if pairs:
         print("pairs, first - second paired by trial (the first's mean as a share of the second's):")
+        pw = max([10] + [len(name) for name in pairs])
         for columns in (PAIR_SAFETY, PAIR_PROGRESS):
-            print(f"{'pair':10s}  " + " ".join(f"{label:28s}" for _, label, _ in columns).rstrip())
+            print(f"{'pair':{pw}s}  " + " ".join(f"{label:28s}" for _, label, _ in columns).rstrip())
             for name, p in pairs.items():
                 cells = [f"{_fmt(p['difference'][k], digits, scale, '+')}{_pct(p['share'].get(k))}"
                          for k, _, (digits, scale) in columns]
-                print(f"{name:10s}  " + " ".join(f"{c:28s}" for c in cells).rstrip())
+                print(f"{name:{pw}s}  " + " ".join(f"{c:28s}" for c in cells).rstrip())
     print(f"results: {out / 'trials.csv'}, {out / 'summary.json'}")
 
 

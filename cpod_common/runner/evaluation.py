@@ -67,7 +67,7 @@ TEXT_COLUMNS = ("scenario", "mode", "end_reason", "obstacle", "hazard", "collide
 FLAG_COLUMNS = ("iov_reacts_before_ego_sight",)  # 1, 0, or empty (None: the IOV never saw the hazard)
 METRICS = ("boc_m", "moc_m", "hazard_clearance_m", "hazard_boc_m", "collisions", "time_to_goal_s", "distance_m",
            "mean_speed_mps", "active_share", "v2v_bytes")
-DEFAULT_MODES = PLANNER_MODES
+DEFAULT_MODES = ("cpod", "cpwo", "cpw", "rule")  # the paper's comparison; "periodic" when asked for
 PROGRESS_EVERY_S = 5.0  # when stderr is no terminal: a progress line this often [s]
 END_REASONS = ("goal", "resolved", "collision", "time_limit")  # how a trial ends (RunRecorder.end)
 TRACE_DIGITS = 6

@@ -26,8 +26,8 @@ import numpy as np
 INTENTIONS = ("STOPPING", "HESITATING", "NORMAL", "AGGRESSIVE")
 INTENTION_COLORS = ("#56b4e9", "#8c564b", "#e6c700", "#9467bd")  # the paper's sky blue, brown, yellow, purple
 ACC_LEVEL = {"DECELERATE": -1, "CONSTANT": 0, "ACCELERATE": 1}
-MODE_COLORS = {"cpod": "#1f77b4", "cpwo": "#d62728", "cpw": "#2ca02c", "rule": "#ff7f0e"}
-MODE_MARKERS = {"cpod": "o", "cpwo": "s", "cpw": "^", "rule": "D"}
+MODE_COLORS = {"cpod": "#1f77b4", "cpwo": "#d62728", "cpw": "#2ca02c", "rule": "#ff7f0e", "periodic": "#9467bd"}
+MODE_MARKERS = {"cpod": "o", "cpwo": "s", "cpw": "^", "rule": "D", "periodic": "v"}
 
 
 SAFETY_PROGRESS = "safety_progress.png"

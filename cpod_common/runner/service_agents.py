@@ -2,7 +2,8 @@
 
 ``make_agent(scenario, trial, vehicle_id, mode, seed)``:
 - an obstacle vehicle (the IOV included) runs :class:`~cpod_common.runner.vehicle_agent.DriverAgent`;
-- the ego runs :class:`~cpod_common.planning.ego_agent.EgoAgent` in modes ``cpod``, ``cpwo``, ``cpw`` and ``rule``;
+- the ego runs :class:`~cpod_common.planning.ego_agent.EgoAgent` in modes ``cpod``, ``cpwo``, ``cpw``, ``rule`` and
+  ``periodic``;
 - ``driver`` puts the ego on the driver model (no V2V);
 - ``probe-always`` and ``probe-schedule`` put the ego on the driver model *with* V2V: it subscribes to the
   IOV always, or in one decision period out of three, merges the IOV's map into its own perception, and
@@ -20,7 +21,7 @@ from ..world.scenarios import Scenario, Trial
 from .simulation import iov_of
 from .vehicle_agent import DriverAgent, VehicleAgent
 
-PLANNER_MODES = ("cpod", "cpwo", "cpw", "rule")  # the ego's EgoAgent
+PLANNER_MODES = ("cpod", "cpwo", "cpw", "rule", "periodic")  # the ego's EgoAgent
 PROBE_MODES = ("probe-always", "probe-schedule")
 EGO_MODES = PLANNER_MODES + ("driver",) + PROBE_MODES
 PROBE_ACTIVE_EVERY = 3  # probe-schedule: ACTIVE in decision period n when n % 3 == 1

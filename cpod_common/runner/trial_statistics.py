@@ -18,8 +18,9 @@ CONFIDENCE = 0.95
 BOOTSTRAP_RESAMPLES = 9999
 BOOTSTRAP_SEED = 0  # the resampling's own seed: the same trials give the same intervals
 # (first, second) pairs of modes compared where both are evaluated: does sharing help (cpw − cpwo)? does
-# on-demand sharing keep up with always sharing (cpod − cpw)? what does it buy (cpod − cpwo)? against the rule?
-PAIRS = (("cpw", "cpwo"), ("cpod", "cpw"), ("cpod", "cpwo"), ("cpod", "rule"))
+# on-demand sharing keep up with always sharing (cpod − cpw)? what does it buy (cpod − cpwo)? against the fixed
+# policies (the rule, a fixed period)?
+PAIRS = (("cpw", "cpwo"), ("cpod", "cpw"), ("cpod", "cpwo"), ("cpod", "rule"), ("cpod", "periodic"))
 PAIRED_METRICS = ("boc_m", "moc_m", "hazard_clearance_m", "hazard_boc_m", "time_to_goal_s", "mean_speed_mps",
                   "distance_m", "ego_collision", "v2v_bytes")
 SHARE_METRICS = ("boc_m", "moc_m", "hazard_clearance_m", "time_to_goal_s", "v2v_bytes")

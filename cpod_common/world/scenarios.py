@@ -489,7 +489,7 @@ SCHEMA: dict[str, TableSpec] = {spec.path: spec for spec in (
                         "the ego in mode driver): its speed target by intention, IDM gap keeping, giving way.",
               tuple(Field(k, NUMBER, "", default=getattr(DriverParams(), k), lo=0.0, hi=1e4)
                     for k in DriverParams.__dataclass_fields__), owner=DriverParams),
-    TableSpec("planner", "The ego's planner (modes cpod, cpwo, cpw, rule): DESPOT's budget, the CPoD model "
+    TableSpec("planner", "The ego's planner (modes cpod, cpwo, cpw, rule, periodic): DESPOT's budget, the CPoD model "
                          "([planner.model]) and the belief tracker ([planner.belief]). The planner validates these "
                          "keys itself.", owner=None),
     TableSpec("lanes[]", "A lane: a centreline given as points or as an arc, with its speed limit.", (
