@@ -4,7 +4,8 @@
     cpod run --scenario t_junction       run one trial and write DIR/results.json
     cpod eval --scenario t_junction      paired trials per mode: DIR/trials.csv, DIR/summary.json
     cpod sweep --vary KEY=LO:HI:N        a paired eval at every point of a grid: DIR/points.csv, DIR/pairs.csv
-    cpod report DIR                      the figures of an eval or a sweep folder
+    cpod frontier --scenario S           safety against bytes of every sharing policy: DIR/frontier.csv
+    cpod report DIR                      the figures of an eval, a sweep or a frontier folder
     cpod router                          a Zenoh router on tcp/127.0.0.1:7447, for services started by hand
 
 ``cpod run`` starts every service as its own process (world, V2V bridge, ego, one per obstacle vehicle),
@@ -23,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import eval_cli, run_console, sweep_cli
+from . import eval_cli, frontier_cli, run_console, sweep_cli
 from ..planning.planner_config import load_scenario
 from ..world import scenarios
 from ..command_line import OneLineParser, VersionAction
@@ -74,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="no Rerun recording (by default DIR/recording.rrd, merged from every service's own .rrd)")
     eval_cli.add_subcommands(sub)  # cpod eval, cpod report
     sweep_cli.add_subcommand(sub)  # cpod sweep
+    frontier_cli.add_subcommand(sub)  # cpod frontier
     sub.add_parser("router", add_help=False,  # its own flags: `cpod router --help` (main hands them over)
                    help="a Zenoh router, by default on tcp/127.0.0.1:7447 where every service connects")
     keygen = sub.add_parser("keygen", help="an Ed25519 key pair per service and vehicle: signed maps, link "

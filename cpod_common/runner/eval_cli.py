@@ -64,12 +64,13 @@ def add_subcommands(subparsers) -> None:
                     help="when stderr is not a terminal (a log, CI): a progress line this often [s]")
     ev.set_defaults(handler=cmd_eval)
 
-    rep = subparsers.add_parser("report", help="figures (PNG) of a `cpod eval` or `cpod sweep` folder; needs cpod[plots]",
+    rep = subparsers.add_parser("report", help="figures (PNG) of a `cpod eval`, `cpod sweep` or `cpod frontier` folder; "
+                                               "needs cpod[plots]",
                                 description="Draw the paper's Fig. 6 (BOC vs MOC, means with CIs), bytes per mode, "
                                             "safety against progress (hazard clearance vs time to goal) and Fig. 5 "
                                             "(one trial's time series) next to an eval's data; the heat maps of a "
-                                            "sweep next to its data.")
-    rep.add_argument("dir", type=Path, help="a folder written by `cpod eval` or `cpod sweep`")
+                                            "sweep next to its data; a frontier's safety against bytes.")
+    rep.add_argument("dir", type=Path, help="a folder written by `cpod eval`, `cpod sweep` or `cpod frontier`")
     rep.add_argument("--trial", type=_int("a non-negative integer", 0), default=0, help="the trial of Fig. 5")
     rep.add_argument("--mode", default="cpod", help="the mode of Fig. 5")
     rep.set_defaults(handler=cmd_report)
@@ -187,11 +188,17 @@ def cmd_eval(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from .frontier_report import is_frontier, report as frontier_report
     from .report import ReportError, report
     from .sweep_report import is_sweep, report as sweep_report
 
     try:
-        paths = sweep_report(args.dir) if is_sweep(args.dir) else report(args.dir, trial=args.trial, mode=args.mode)
+        if is_frontier(args.dir):
+            paths = frontier_report(args.dir)
+        elif is_sweep(args.dir):
+            paths = sweep_report(args.dir)
+        else:
+            paths = report(args.dir, trial=args.trial, mode=args.mode)
     except ReportError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2

@@ -120,6 +120,12 @@ class Plan:
     def columns(self) -> tuple[str, ...]:
         return ("point",) + self.grid.keys
 
+    def has_trial(self, point: int, mode: str, trial: int, seed: int) -> bool:
+        """Whether (point, mode, trial, seed) is one of this sweep's trials (a journal line to keep)."""
+        cfg = self.cfg
+        return (0 <= point < self.identity["points"] and mode in cfg.modes and 0 <= trial < cfg.trials
+                and seed == cfg.seed + trial)
+
 
 def plan(cfg: SweepConfig) -> Plan:
     """Check every argument and grid point; raises EvalError, SweepError or ScenarioError (one line)."""
@@ -151,44 +157,52 @@ SAME_SWEEP = ("kind", "scenario_name", "scenario_sha256", "axes", "modes", "tria
 def check_out(p: Plan) -> bool:
     """Whether the output folder holds this sweep to resume; else it takes a new one: empty (or, with --force,
     holding a sweep's files). Raises EvalError naming the flag."""
+    return check_folder(Path(p.cfg.out), p.identity, "sweep.json", SAME_SWEEP, p.cfg.resume, p.cfg.force, "sweep")
+
+
+def check_folder(out: Path, identity: dict, identity_file: str, same: tuple[str, ...], resume: bool, force: bool,
+                 what: str) -> bool:
+    """Whether ``out`` holds the run of ``identity`` (its ``identity_file`` agrees on every key of ``same``) to
+    resume; else it takes a new one: empty, or with ``force`` anything. Raises EvalError naming the flag;
+    ``what`` names the kind of run ("sweep", "frontier") in the messages."""
     from ..out_folder import OutFolderError, is_empty, writable_folder
 
-    out, cfg = Path(p.cfg.out), p.cfg
     try:
         writable_folder(out)
     except OutFolderError as e:
         raise EvalError(str(e)) from None
-    found = out / "sweep.json"
-    if cfg.resume and found.is_file():
+    found = out / identity_file
+    if resume and found.is_file():
         try:
             before = json.loads(found.read_text())
         except (OSError, ValueError) as e:
-            raise EvalError(f"--resume: {found}: not a sweep's sweep.json ({e})") from None
-        for k in SAME_SWEEP:
-            if not isinstance(before, dict) or before.get(k) != p.identity[k]:
-                was, now = json.dumps(before.get(k) if isinstance(before, dict) else None), json.dumps(p.identity[k])
+            raise EvalError(f"--resume: {found}: not a {what}'s {identity_file} ({e})") from None
+        for k in same:
+            if not isinstance(before, dict) or before.get(k) != identity[k]:
+                was, now = json.dumps(before.get(k) if isinstance(before, dict) else None), json.dumps(identity[k])
                 differs = f"its {k} is {was}, here {now}" if len(was) + len(now) < 120 else f"its {k} differs"
-                raise EvalError(f"--resume: {out} holds another sweep ({differs}): give the same arguments, or "
+                raise EvalError(f"--resume: {out} holds another {what} ({differs}): give the same arguments, or "
                                 f"another --out")
         return True
-    if not is_empty(out) and not cfg.force:
-        what = "give --resume to finish it, or --force" if found.is_file() else "give an empty or new folder, or --force"
-        raise EvalError(f"--out {out}: not empty: {what} to replace the sweep files there")
+    if not is_empty(out) and not force:
+        how = "give --resume to finish it, or --force" if found.is_file() else "give an empty or new folder, or --force"
+        raise EvalError(f"--out {out}: not empty: {how} to replace the {what} files there")
     return False
 
 
 def prepare_out(p: Plan) -> None:
     """Make the output folder ready (:func:`check_out`): a new sweep starts with its sweep.json alone."""
-    if check_out(p):
-        return
-    out = Path(p.cfg.out)
-    for name in SWEEP_FILES:
-        (out / name).unlink(missing_ok=True)
     from .sweep_report import FIGURES
 
-    for name in FIGURES:
+    if not check_out(p):
+        new_folder(Path(p.cfg.out), p.identity, "sweep.json", SWEEP_FILES + FIGURES)
+
+
+def new_folder(out: Path, identity: dict, identity_file: str, files: tuple[str, ...]) -> None:
+    """A new run in ``out``: its ``files`` (data and figures) of an earlier run removed, ``identity`` written."""
+    for name in files:
         (out / name).unlink(missing_ok=True)
-    (out / "sweep.json").write_text(json.dumps(p.identity, indent=2) + "\n")
+    (out / identity_file).write_text(json.dumps(identity, indent=2) + "\n")
 
 
 # ------------------------------------------------------------------------------------------ the journal
@@ -204,9 +218,9 @@ class Journal:
     def __init__(self, path: Path):
         self.path = path
 
-    def read(self, p: Plan) -> dict[tuple[int, str, int], dict]:
+    def read(self, p) -> dict[tuple[int, str, int], dict]:
         """The trials already done, by (point, mode, trial); a line cut short by a stop is dropped (and cut off the
-        file). EvalError for a line that is not one of this sweep's trials."""
+        file). EvalError for a line that is not one of the trials of ``p`` (a plan with ``has_trial``)."""
         if not self.path.is_file():
             return {}
         text = self.path.read_text()
@@ -217,7 +231,8 @@ class Journal:
         if not lines:
             return {}
         if tuple(lines[0]) != JOURNAL_COLUMNS:
-            raise EvalError(f"--resume: {self.path}: not a sweep's journal (its header is not {','.join(JOURNAL_COLUMNS)})")
+            raise EvalError(f"--resume: {self.path}: not a journal of trials (its header is not "
+                            f"{','.join(JOURNAL_COLUMNS)})")
         done = {}
         for n, cells in enumerate(lines[1:], start=2):
             try:
@@ -225,9 +240,8 @@ class Journal:
                 point, row = int(r["point"]), typed_row(r)
             except (KeyError, ValueError) as e:
                 raise EvalError(f"--resume: {self.path}: line {n} is not a trial's row ({e})") from None
-            if not (0 <= point < p.identity["points"] and row["mode"] in p.cfg.modes and 0 <= row["trial"] < p.cfg.trials
-                    and row["seed"] == p.cfg.seed + row["trial"]):
-                raise EvalError(f"--resume: {self.path}: line {n} is no trial of this sweep")
+            if not p.has_trial(point, row["mode"], row["trial"], row["seed"]):
+                raise EvalError(f"--resume: {self.path}: line {n} is no trial of this run")
             done.setdefault((point, row["mode"], row["trial"]), row)
         return done
 
@@ -261,30 +275,41 @@ def run_sweep(cfg: SweepConfig, progress: bool = False, progress_every_s: float 
         announce(f"resume: {len(done)} of {len(p.trials)} trials done ({complete} of {p.identity['points']} points "
                  f"complete); running the {len(todo)} left")
     run = SweepRun(p.identity["points"], len(p.trials), len(todo), 0.0)
-    t0 = time.perf_counter()
-    client = None
-    if todo and cfg.scheduler:
-        from .dask_trials import connect, run_on_cluster
+    run.wall_s, run.trial_s = run_trials(todo, journal, cfg.jobs, cfg.scheduler, progress, progress_every_s, "sweep")
+    write_results(p, journal.read(p))
+    return run
 
-        client = connect(cfg.scheduler)
-    bar = Progress(len(todo), progress, every_s=progress_every_s, label="sweep")
+
+def run_trials(todo: list[SweepTrial], journal: Journal, jobs: int, scheduler: str | None, progress: bool,
+               progress_every_s: float, label: str) -> tuple[float, list[float]]:
+    """Run ``todo`` (:func:`run_sweep_trial` each) in ``jobs`` local processes or on the Dask cluster of
+    ``scheduler``, appending every result to ``journal`` as it comes; (the wall time, each trial's time on its
+    worker) [s]. KeyboardInterrupt leaves the journal as it is."""
+    t0 = time.perf_counter()
+    trial_s: list[float] = []
+    client = None
+    if todo and scheduler:
+        from .dask_trials import connect
+
+        client = connect(scheduler)
+    bar = Progress(len(todo), progress, every_s=progress_every_s, label=label)
     with journal.open() as f:
         def on_result(i, result):
             point, row, seconds = result
             Journal.append(f, point, row)
-            run.trial_s.append(seconds)
+            trial_s.append(seconds)
 
         bar.start()
         try:
             if client is not None:
+                from .dask_trials import run_on_cluster
+
                 run_on_cluster(client, todo, run_sweep_trial, on_result, bar.update)
             elif todo:
-                run_tasks(todo, cfg.jobs, bar.update, bar.tick, fn=run_sweep_trial, on_result=on_result)
+                run_tasks(todo, jobs, bar.update, bar.tick, fn=run_sweep_trial, on_result=on_result)
         finally:
             bar.close()
-    run.wall_s = time.perf_counter() - t0
-    write_results(p, journal.read(p))
-    return run
+    return time.perf_counter() - t0, trial_s
 
 
 def write_results(p: Plan, done: dict[tuple[int, str, int], dict]) -> None:
