@@ -58,11 +58,30 @@ def label(r: dict) -> str:
     return f"n={int(v)}" if r["policy"] == "periodic" else f"{v:g}"
 
 
+def _grouped(ax, points: list[tuple[float, float, str]], apart_px: tuple[float, float] = (40.0, 10.0)):
+    """A family's labels, those of neighbouring settings drawn within ``apart_px`` (x, y) of the first of them joined
+    into one ("0.2, 0.35" or "0.2…0.65"), at that first one."""
+    out, group, first = [], [], None
+    for x, y, text in points + [(math.nan, math.nan, "")]:
+        here = ax.transData.transform((x, y)) if math.isfinite(x) else None
+        if group and (here is None or abs(here[0] - first[0]) > apart_px[0] or abs(here[1] - first[1]) > apart_px[1]):
+            texts = [t for _, _, t in group]
+            joined = texts[0] if len(texts) == 1 else ", ".join(texts) if len(texts) == 2 else f"{texts[0]}…{texts[-1]}"
+            out.append((group[0][0], group[0][1], joined))
+            group = []
+        if here is not None:
+            if not group:
+                first = here
+            group.append((x, y, text))
+    return out
+
+
 def draw(plt, rows: list[dict], meta: dict, path: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), sharex=True)
     panels = ((axes[0], "ego_collision_share", "trials with an ego collision (share)", "(a) collisions"),
               (axes[1], "hazard_clearance_m", "hazard clearance: least footprint gap [m]", "(b) hazard clearance"))
     top = max([_float(r["v2v_bytes"]) / KB for r in rows if math.isfinite(_float(r["v2v_bytes"]))] + [1.0])
+    marks = []  # (axes, mode, colour, [(x, y, label)]) of every family, labelled once the axes have their scales
     for k, (mode, name) in enumerate(CURVES):
         rs = [r for r in rows if r["policy"] == mode]
         if not rs:
@@ -77,14 +96,8 @@ def draw(plt, rows: list[dict], meta: dict, path: Path) -> Path:
                         yerr=[[y[1] for y in ys], [y[2] for y in ys]], fmt=f"{marker}-" if len(rs) > 1 else marker,
                         color=color, capsize=3, markersize=6, lw=1.2, elinewidth=0.8, alpha=0.9,
                         label=f"{name} (n={rs[0]['trials']})")
-            at: dict[tuple[float, float], list[str]] = {}  # points of the family that coincide share one label
-            for r, x, y in zip(rs, xs, ys):
-                if label(r) and math.isfinite(x[0]) and math.isfinite(y[0]):
-                    at.setdefault((x[0], y[0]), []).append(label(r))
-            dx, dy, ha = OFFSETS.get(mode, (4, 4, "left"))
-            for (x, y), texts in at.items():
-                ax.annotate(", ".join(texts), (x, y), textcoords="offset points", xytext=(dx, dy), fontsize=7,
-                            color=color, ha=ha)
+            marks.append((ax, mode, color, [(x[0], y[0], label(r)) for r, x, y in zip(rs, xs, ys)
+                                            if label(r) and math.isfinite(x[0]) and math.isfinite(y[0])]))
     for ax, key, ylabel, title in panels:
         ax.set_xscale("symlog", linthresh=1.0, linscale=0.5)
         ax.set_xlim(-0.1, top * 1.6)
@@ -93,6 +106,11 @@ def draw(plt, rows: list[dict], meta: dict, path: Path) -> Path:
         ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3)
     axes[0].set_ylim(-0.03, 1.03)
+    for ax, mode, color, points in marks:
+        ax.autoscale_view()
+        dx, dy, ha = OFFSETS.get(mode, (4, 4, "left"))
+        for x, y, text in _grouped(ax, points):
+            ax.annotate(text, (x, y), textcoords="offset points", xytext=(dx, dy), fontsize=7, color=color, ha=ha)
     axes[1].legend(fontsize=7, loc="best")
     seeds = meta.get("seeds") or ["?", "?"]
     fig.suptitle(f"{meta.get('scenario_name', '')}: safety against V2V bytes per sharing policy, "
