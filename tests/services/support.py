@@ -117,7 +117,7 @@ def fast_scenario(name: str, folder: Path) -> Path:
     src = scenarios.resolve(name)
     text = src.read_text()
     path = folder / f"{name}.toml"
-    has_table = any(ln.startswith("[planner") for ln in text.splitlines())
+    has_table = any(ln.split("#")[0].strip() == "[planner]" for ln in text.splitlines())  # [planner.model] is not
     path.write_text(text if has_table else text + FAST_PLANNER)
     return path
 
