@@ -25,6 +25,11 @@ NIPS 2013.  Structure and defaults follow the reference C++ implementation
   turns: trial ``i`` starts with the best action of group ``i % len(groups)``
   (upper bound plus decision reward); the returned action is still the best
   lower bound over all actions.
+* ``Despot(model, config, root_actions=...)`` restricts the root to some of
+  its actions: every trial starts among them, the root's bounds are theirs
+  alone, and the search returns the best of them; deeper nodes choose among
+  every action. It searches a decision taken a given way (what a sensor's
+  data is worth: the search that buys it against the one that does not).
 
 Speed matters because the plan improves with trials. The tree lives in arrays
 and every walk over it (descent, backup, blockers, grouping of new children) is
@@ -157,7 +162,12 @@ class Despot:
     :attr:`root` for inspection until the next search.
     """
 
-    def __init__(self, model: BatchPOMDP, config: DespotConfig | None = None) -> None:
+    def __init__(self, model: BatchPOMDP, config: DespotConfig | None = None,
+                 root_actions: list[int] | None = None) -> None:
+        """``root_actions``: the only actions the root may take (``None``: all of them). Every trial then starts
+        among them (the model's ``root_action_groups`` are not used), the root's bounds are over them alone (its
+        default move counts only when it is one of them) and the search returns the best of them; the root is
+        expanded even when its bounds meet before any trial, so the returned action is always one of them."""
         self.model = model
         self.config = config or DespotConfig()
         c = self.config
@@ -176,6 +186,14 @@ class Despot:
         self._bonus = np.empty(0)  # the decision reward as the kernels take it: empty when there is none
         self._root_groups: list[np.ndarray] | None = None  # see BatchPOMDP.root_action_groups
         self._action_ids = np.arange(model.num_actions, dtype=np.int64)
+        self._root_only: np.ndarray | None = None
+        if root_actions is not None:
+            only = np.array(root_actions, dtype=np.int64).reshape(-1)
+            if len(only) == 0 or len(set(only.tolist())) != len(only) or only.min() < 0 \
+                    or only.max() >= model.num_actions:
+                raise ValueError(f"root_actions must be distinct actions of 0..{model.num_actions - 1}, "
+                                 f"not {list(root_actions)}")
+            self._root_only = only
 
     @property
     def root(self) -> VNode | None:
@@ -239,6 +257,8 @@ class Despot:
             trial_time += time.perf_counter() - t0
             trial_cpu += time.process_time() - p0
             trials += 1
+        if self._root_only is not None and tree.VI[0, tree_kernels.V_FIRST_Q] < 0:
+            self._expand(0)  # the bounds met at once: the restricted root's value is still its own actions'
 
         root = self.root
         action, value = self.optimal_action(root, self._decision_reward)
@@ -259,7 +279,10 @@ class Despot:
         num_actions = self.model.num_actions
         lam = float(c.pruning_constant)
         groups = self._root_groups
-        root_actions = _ALL_ACTIONS if groups is None else groups[number % len(groups)]
+        if self._root_only is not None:
+            root_actions = self._root_only
+        else:
+            root_actions = _ALL_ACTIONS if groups is None else groups[number % len(groups)]
         cur, expanded = 0, False
         while True:
             t = self._tree  # an expansion may have grown (replaced) the arrays
@@ -315,6 +338,22 @@ class Despot:
                                   weight, action, base, d + 1, lam, self.config.search_depth - 1)
         tree.num_vnodes += len(child_action)
         tree.num_qnodes += num_actions
+        if v == 0 and self._root_only is not None:
+            self._restrict_root()
+
+    def _restrict_root(self) -> None:
+        """The root's actions outside ``root_actions`` get bounds of -inf, so that no backup, blocker or choice
+        counts them; the root's default move too, unless it is one of them (then the root is as it was)."""
+        t = self._tree
+        first = int(t.VI[0, tree_kernels.V_FIRST_Q])
+        out = np.ones(self.model.num_actions, dtype=bool)
+        out[self._root_only] = False
+        rows = first + np.flatnonzero(out)
+        for col in (tree_kernels.Q_LOWER, tree_kernels.Q_UPPER, tree_kernels.Q_UTIL):
+            t.QF[rows, col] = _NEG_INF
+        if int(t.VI[0, tree_kernels.V_ACTION]) not in self._root_only:
+            t.VF[0, tree_kernels.V_DEFAULT] = _NEG_INF
+            t.VF[0, tree_kernels.V_LOWER] = t.QF[first + self._root_only, tree_kernels.Q_LOWER].max()
 
     def _bounds(self, states, sid, bounds_at, depth: int):
         """InitBounds for sibling nodes whose particles are the runs ``bounds_at[j] .. bounds_at[j + 1]``.
