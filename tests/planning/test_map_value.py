@@ -92,8 +92,9 @@ def test_free_information_is_worth_at_least_nothing_within_its_error_at_real_dec
     assert v.mean + 3.0 * v.se >= 0.0, v
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="the ACTIVE tree's lower bound stays at its rollouts in most of its "
-                   "observation branches: the trials after the first go down one branch whose gap never closes")
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="the ACTIVE tree's lower bound stays at its rollouts in most of its observation branches: "
+                   "the trials after the first go down one branch whose gap never closes")
 def test_known_bias_the_single_lane_s_early_decision_reads_below_nothing():
     """Single lane, seed 1, t = 1.5 s: -0.33 +- 0.02 at 400 trials (the same at 1600). DEACTIVE's one observation
     branch holds 98% of the weight and its first trial improves it; ACTIVE splits the scenarios by what the IOV
