@@ -124,16 +124,16 @@ def _sees(o, k, S, R, k1, offset, shared, L, sight, sight_inv):
 
 @inlined
 def _unoccluded(o, k, S, R, xy, occl):
-    """No standing vehicle of the decision (``occl`` rows: x, y, heading, half length, half width, its joint index or
-    -1) is on the line from joint vehicle ``o``'s centre to ``k``'s, positions from the routes' ``xy`` tables (a
-    parked van hides the pedestrian in front of it)."""
+    """No standing vehicle of the decision (``occl`` rows: x, y, cos and sin of its heading, half length, half width,
+    its joint index or -1) is on the line from joint vehicle ``o``'s centre to ``k``'s, positions from the routes'
+    ``xy`` tables (a parked van hides the pedestrian in front of it)."""
     g = xy.shape[1] - 1
     io, ik = min(np.int64(S[o] * GRID_INV), g), min(np.int64(S[k] * GRID_INV), g)
     ax, ay, bx, by = xy[R[o], io, 0], xy[R[o], io, 1], xy[R[k], ik, 0], xy[R[k], ik, 1]
     for b in range(occl.shape[0]):
-        owner = np.int64(occl[b, 5])
+        owner = np.int64(occl[b, 6])
         if owner != o and owner != k and _crosses_box(ax, ay, bx, by, occl[b, 0], occl[b, 1], occl[b, 2], occl[b, 3],
-                                                      occl[b, 4]):
+                                                      occl[b, 4], occl[b, 5]):
             return False
     return True
 
@@ -657,7 +657,7 @@ def warm_up() -> None:
     zones = np.array([[0.0, 0.0, 20.0, 25.0, 20.0, 25.0, 1.0]])
     model = (1, 0, np.full((1, 4), 5.0), table, span, zones, np.full(4, 10.0), np.ones(4), np.zeros(1, dtype=np.bool_),
              np.ones((1, 4, 1, 4), dtype=np.uint8), 0.0, 0, 100.0, P, np.zeros((1, 4, 2)),
-             np.array([[5.0, 1.0, 0.0, 2.0, 1.0, -1.0]]), np.zeros(1))
+             np.array([[5.0, 1.0, 1.0, 0.0, 2.0, 1.0, -1.0]]), np.zeros(1))
     one = np.zeros(1, dtype=np.int64)
     step_batch(states, one, -1, np.full(1, 0.5), *model)
     default_votes(states, one, np.ones(1), 1, 0, table, span, zones, model[6], model[9], model[10], P)

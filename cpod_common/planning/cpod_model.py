@@ -475,10 +475,11 @@ _NO_SIGHT = np.zeros((1, 1, 1, 1), dtype=np.uint8)  # the kernels' sight table w
 
 
 def _joint_occluders(occluders) -> np.ndarray:
-    """The context's occluder rows with their owner as the kernels' joint index (the ego is 0, vehicle j is j + 1)."""
+    """The context's occluder rows as the kernels read them: (x, y, cos and sin of the heading, half length, half width,
+    the owner's joint index: the ego is 0, vehicle j is j + 1, none -1)."""
     rows = np.array(occluders, dtype=np.float64).reshape(-1, 6)
-    rows[:, 5] = np.where(rows[:, 5] >= 0, rows[:, 5] + 1.0, -1.0)
-    return np.ascontiguousarray(rows)
+    owner = np.where(rows[:, 5] >= 0, rows[:, 5] + 1.0, -1.0)
+    return np.ascontiguousarray(np.column_stack([rows[:, :2], np.cos(rows[:, 2]), np.sin(rows[:, 2]), rows[:, 3:5], owner]))
 
 
 def _c(a, dtype=np.float64) -> np.ndarray:

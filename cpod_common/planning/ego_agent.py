@@ -187,7 +187,8 @@ class EgoAgent:
         config = DespotConfig(
             num_scenarios=self.cfg.num_scenarios, search_depth=self.cfg.search_depth, xi=self.cfg.xi,
             pruning_constant=self.cfg.pruning_constant, time_per_move=self.cfg.time_per_move,
-            max_trials=self.cfg.max_trials, max_policy_sim_len=self.cfg.rollout_depth,
+            max_trials=self.cfg.max_trials, max_rollout_work=self.cfg.max_rollout_work or None,
+            max_policy_sim_len=self.cfg.rollout_depth,
             seed=int(rng.integers(2**31)))
         self.last_search = SearchInputs(model, particles, weights, config)  # for map_value; the next decide drops it
         return self.last_search

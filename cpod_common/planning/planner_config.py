@@ -30,6 +30,10 @@ class PlannerConfig:
     # search depth: cut at 8 steps, that tail left the root's lower bound at half of what search finds
     rollout_depth: int = 20
     max_trials: int | None = 40  # a trial budget makes decisions deterministic; None uses wall time
+    # with the trial budget, the search also stops once its rollouts have stepped this many particle-steps: the
+    # deterministic bound on a decision's cost where trials run deep and nodes keep their particles (an ego that
+    # waits behind a stopped car); 0: none
+    max_rollout_work: int = 150_000
     time_per_move: float = 0.1  # wall budget when max_trials is None [s]
     xi: float = 0.95
     pruning_constant: float = 0.0  # lambda

@@ -34,6 +34,8 @@ MEANINGS = {
     "driver.comfort_decel": "the usual braking (speed tracking, a lower limit ahead)",
     "driver.max_decel": "the firmest braking (to keep a gap, to stop before giving way)",
     "planner.rollout_depth": "default-policy rollouts stop at this depth and take the model's tail value",
+    "planner.max_rollout_work": "with the trial budget, the search also stops once its rollouts have stepped this "
+                                "many particle-steps (a deterministic bound on a decision's cost; 0: none)",
     "planner.xi": "DESPOT's target gap ratio ξ: a trial stops where the gap is below ξ times the root's",
     "planner.discount": "the discount per planning step",
     "planner.occlusion": 'the model of what the ego does not see: "paper" (only what is seen) or "hypotheses" '

@@ -199,13 +199,13 @@ def footprint_gap(corners_a, corners_b) -> float:
     return float(footprint_gaps(corners_a, b[None])[0])
 
 
-def segment_crosses_box(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, heading: float,
+def segment_crosses_box(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, c: float, s: float,
                         half_length: float, half_width: float) -> bool:
-    """Whether the segment from ``(ax, ay)`` to ``(bx, by)`` passes through the box centred at ``(cx, cy)`` with
-    ``heading`` and the half sizes given [m, rad]: a vehicle standing on a sight line. An end inside the box does
-    not count (an observer or target in it is that box's own vehicle, or touching it). Plain arithmetic only, so
-    that :mod:`cpod_common.planning.cpod_kernels` compiles it as it is (the slab test in the box's frame)."""
-    c, s = math.cos(heading), math.sin(heading)
+    """Whether the segment from ``(ax, ay)`` to ``(bx, by)`` passes through the box centred at ``(cx, cy)`` whose
+    heading has cosine ``c`` and sine ``s``, with the half sizes given [m]: a vehicle standing on a sight line. An
+    end inside the box does not count (an observer or target in it is that box's own vehicle, or touching it).
+    Plain arithmetic only, so that :mod:`cpod_common.planning.cpod_kernels` compiles it as it is (the slab test in
+    the box's frame; the trigonometry is the caller's, once per box)."""
     ux, uy = (ax - cx) * c + (ay - cy) * s, -(ax - cx) * s + (ay - cy) * c
     vx, vy = (bx - cx) * c + (by - cy) * s, -(bx - cx) * s + (by - cy) * c
     if (abs(ux) < half_length and abs(uy) < half_width) or (abs(vx) < half_length and abs(vy) < half_width):

@@ -143,15 +143,15 @@ def test_polygons_of_other_corner_counts():
 
 
 def test_a_box_on_a_sight_line_blocks_it_and_one_beside_it_does_not():
-    from cpod_common.world.geometry import segment_crosses_box, segments_cross_box
+    from cpod_common.world.geometry import segment_crosses_box
 
-    van = (10.0, 0.0, 0.0, 3.0, 1.1)  # 6 m by 2.2 m, along x
+    van = (10.0, 0.0, 1.0, 0.0, 3.0, 1.1)  # 6 m by 2.2 m, along x (cos, sin of its heading)
     assert segment_crosses_box(0.0, 0.0, 20.0, 0.0, *van)  # straight through
     assert segment_crosses_box(0.0, -3.0, 20.0, 3.0, *van)  # diagonally through its middle
     assert not segment_crosses_box(0.0, 2.0, 20.0, 2.0, *van)  # passes beside it
     assert not segment_crosses_box(0.0, 0.0, 5.0, 0.0, *van)  # ends before it
     assert not segment_crosses_box(0.0, 0.0, 10.0, 0.5, *van)  # ends inside it: its own vehicle
-    turned = (10.0, 0.0, math.pi / 2, 3.0, 1.1)  # across the line now: 2.2 m along x
+    turned = (10.0, 0.0, 0.0, 1.0, 3.0, 1.1)  # across the line now: 2.2 m along x
     assert segment_crosses_box(0.0, 2.5, 20.0, 2.5, *turned) and not segment_crosses_box(0.0, 3.5, 20.0, 3.5, *turned)
 
 
@@ -163,7 +163,7 @@ def test_the_array_test_agrees_with_the_scalar_one_and_with_sampling(ends, cx, c
 
     ax, ay, bx, by = ends
     box = (cx, cy, heading, hl, hw)
-    one = segment_crosses_box(ax, ay, bx, by, *box)
+    one = segment_crosses_box(ax, ay, bx, by, cx, cy, math.cos(heading), math.sin(heading), hl, hw)
     assert bool(segments_cross_box(np.array([ax]), np.array([ay]), np.array([bx]), np.array([by]), box)[0]) == one
     # sampled along the segment: some inner point is inside the box (with a margin, where the answer is clear)
     t = np.linspace(0.0, 1.0, 2001)

@@ -74,6 +74,10 @@ class DespotConfig:
         counts its budget (``clock()`` around ``Trial`` and ``Backup``).
     max_trials: trial budget; when set it replaces the time budget and makes
         the search deterministic (same seed => same actions and trees).
+    max_rollout_work: with ``max_trials``, the search also stops once its
+        default-policy rollouts have stepped this many particle-steps (a
+        deterministic bound on its cost where trials run deep and nodes keep
+        their particles); ``None``: no such bound.
     max_policy_sim_len: maximum rollout length of the default policy.
     seed: seed of the solver's ``numpy.random.Generator`` (scenario sampling
         and random streams).
@@ -87,6 +91,7 @@ class DespotConfig:
     time_per_move: float = 1.0
     budget_clock: str = "wall"
     max_trials: int | None = None
+    max_rollout_work: int | None = None
     max_policy_sim_len: int = 90
     seed: int = 0
 
@@ -219,6 +224,7 @@ class Despot:
         c = self.config
         k = len(states)
         self._w = weights
+        self._rollout_work = 0  # particle-steps of the default policy so far (max_rollout_work)
         # one uniform per scenario per depth; stored depth-major so a depth is one contiguous row
         self._streams = self.rng.random((c.search_depth, k))
         bonus = self.model.decision_reward()
@@ -240,6 +246,8 @@ class Despot:
         while True:
             if c.max_trials is not None:
                 if trials >= c.max_trials:
+                    break
+                if c.max_rollout_work is not None and self._rollout_work >= c.max_rollout_work:
                     break
             elif c.budget_clock == "wall":
                 elapsed = time.perf_counter() - start
@@ -395,6 +403,7 @@ class Despot:
         n = len(states)
         horizon = min(self.config.search_depth - depth, self.config.max_policy_sim_len,
                       model.max_rollout_steps or self.config.max_policy_sim_len)
+        self._rollout_work += n * max(horizon, 1)
         groups = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
         w = self._w.take(sid) if w is None else w  # the particles' weights, when the caller has not gathered them
         # np.take keeps the rows C-ordered (fancy indexing the columns would give a Fortran-ordered copy)

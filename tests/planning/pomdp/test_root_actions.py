@@ -1,6 +1,7 @@
 """``Despot(..., root_actions=...)``: a root restricted to some of its actions. Every trial starts among them, the
 root's bounds and the chosen action are theirs alone, and deeper nodes still choose among every action."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -59,3 +60,18 @@ def test_bad_root_actions_are_named():
     for bad in ([], [3], [-1], [LISTEN, LISTEN]):
         with pytest.raises(ValueError, match="root_actions must be distinct actions of 0..2"):
             Despot(Tiger(), DespotConfig(num_scenarios=10), root_actions=bad)
+
+
+def test_a_rollout_work_budget_stops_the_search_early_and_deterministically():
+    """max_rollout_work bounds a search's cost in particle-steps of its rollouts, on top of its trial budget."""
+    from cpod_common.planning.pomdp.despot import Despot, DespotConfig
+    from cpod_common.planning.pomdp.problems.tag import Tag
+
+    model = Tag()  # rolls out its default policy (RockSample bounds its leaves without rollouts)
+    rng = np.random.default_rng(0)
+    states, w = model.initial_belief(rng)
+    base = DespotConfig(num_scenarios=100, search_depth=30, max_trials=200, max_policy_sim_len=30, seed=3)
+    free = Despot(model, base).search_particles(states, w)
+    cheap = dataclasses.replace(base, max_rollout_work=20_000)
+    a, b = (Despot(model, cheap).search_particles(states, w) for _ in range(2))
+    assert a.trials == b.trials < free.trials and a.action == b.action and a.root_lower == b.root_lower
