@@ -57,12 +57,24 @@ class MapValue:
         return float(np.std(self.differences, ddof=1) / math.sqrt(n)) if n > 1 else math.nan
 
 
+def search_config(config: DespotConfig, trials: int | None, seed: int) -> DespotConfig:
+    """The decision's search configuration with ``trials`` trials (None: its own) and ``seed``; its rollout-work
+    budget scaled by ``trials`` over its own trial budget, the same work a trial, so that more trials search
+    more (unscaled, the decision's budget of 150,000 particle-steps ends a search of 400 trials near 40)."""
+    budget = config.max_trials if trials is None else trials
+    work = config.max_rollout_work
+    if work is not None and config.max_trials and budget != config.max_trials:
+        work = max(1, round(work * budget / config.max_trials))
+    return dataclasses.replace(config, max_trials=budget, max_rollout_work=work, seed=seed)
+
+
 def value_of_information(search: SearchInputs, trials: int | None = None, seeds: int | Sequence[int] = 6
                          ) -> MapValue:
     """The IOV's map's value to the model at one decision: the best ACTIVE root action's value less the best
     DEACTIVE one's, R_comm = 0, each from a search of the decision's own particles whose root may only take
     that group of actions (``Despot(root_actions=...)``: all ``trials`` on it, else the decision's own budget;
-    below the root every action is free).
+    below the root every action is free). Its rollout-work budget (``max_rollout_work``) is the decision's,
+    scaled by ``trials`` over the decision's own trial budget, so that more trials are more search.
 
     ``seeds``: the search seeds (``DespotConfig.seed``, which draws the scenarios' random streams), or their
     number N: the decision's own seed and the N - 1 after it. Both searches of a seed share its streams, so
@@ -93,10 +105,9 @@ def value_of_information(search: SearchInputs, trials: int | None = None, seeds:
     if not seeds:
         raise ValueError("value_of_information: no search seed")
     free = CpodModel(m.ctx, m.tables, dataclasses.replace(m.cfg, r_comm=0.0), m.discount, pinned_cpod=None)
-    budget = search.config.max_trials if trials is None else trials
     active, deactive = [], []
     for seed in seeds:
-        config = dataclasses.replace(search.config, max_trials=budget, seed=seed)
+        config = search_config(search.config, trials, seed)
         values = []
         for cpod in (ACTIVE, DEACTIVE):
             solver = Despot(free, config, root_actions=[action_of(cpod, a) for a in range(3)])
@@ -107,4 +118,4 @@ def value_of_information(search: SearchInputs, trials: int | None = None, seeds:
                 values.append(max(q.lower for q in solver.root.children))  # the group's best (the others: -inf)
         active.append(values[0])
         deactive.append(values[1])
-    return MapValue(seeds, tuple(active), tuple(deactive), budget)
+    return MapValue(seeds, tuple(active), tuple(deactive), config.max_trials)

@@ -111,3 +111,17 @@ def test_a_pinned_model_has_no_map_to_value(crossing):
         value_of_information(search_of(pinned))
     with pytest.raises(ValueError, match="seeds must be a positive number"):
         value_of_information(search_of(m), seeds=0)
+
+
+def test_more_trials_get_the_same_rollout_work_a_trial():
+    """The decision's rollout-work budget would end a search of many trials where the decision's own ends: it is
+    scaled with the trials, so that ``trials`` means more search (and left alone at the decision's own budget)."""
+    from cpod_common.planning.map_value import search_config
+    own = DespotConfig(max_trials=40, max_rollout_work=150_000, seed=3)
+    assert search_config(own, None, 7) == dataclasses.replace(own, seed=7)
+    assert search_config(own, 40, 7).max_rollout_work == 150_000
+    more = search_config(own, 400, 7)
+    assert (more.max_trials, more.max_rollout_work, more.seed) == (400, 1_500_000, 7)
+    assert search_config(own, 4, 0).max_rollout_work == 15_000
+    unbounded = dataclasses.replace(own, max_rollout_work=None)
+    assert search_config(unbounded, 400, 0).max_rollout_work is None
