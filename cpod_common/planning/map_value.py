@@ -60,7 +60,7 @@ class MapValue:
 def search_config(config: DespotConfig, trials: int | None, seed: int) -> DespotConfig:
     """The decision's search configuration with ``trials`` trials (None: its own) and ``seed``; its rollout-work
     budget scaled by ``trials`` over its own trial budget, the same work a trial, so that more trials search
-    more (unscaled, the decision's budget of 150,000 particle-steps ends a search of 400 trials near 40)."""
+    more (unscaled, the decision's 150,000 particle-steps would end a search of many more trials early)."""
     budget = config.max_trials if trials is None else trials
     work = config.max_rollout_work
     if work is not None and config.max_trials and budget != config.max_trials:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cpod_common.planning.cpod_model import CpodConfig, CpodModel
-from cpod_common.planning.map_value import MapValue, SearchInputs, value_of_information
+from cpod_common.planning.map_value import MapValue, SearchInputs, search_config, value_of_information
 from cpod_common.planning.pomdp.despot import DespotConfig
 from cpod_common.runner.service_agents import make_agents
 from cpod_common.runner.simulation import Simulation
@@ -116,7 +116,6 @@ def test_a_pinned_model_has_no_map_to_value(crossing):
 def test_more_trials_get_the_same_rollout_work_a_trial():
     """The decision's rollout-work budget would end a search of many trials where the decision's own ends: it is
     scaled with the trials, so that ``trials`` means more search (and left alone at the decision's own budget)."""
-    from cpod_common.planning.map_value import search_config
     own = DespotConfig(max_trials=40, max_rollout_work=150_000, seed=3)
     assert search_config(own, None, 7) == dataclasses.replace(own, seed=7)
     assert search_config(own, 40, 7).max_rollout_work == 150_000
