@@ -52,6 +52,7 @@ import numpy as np
 from ..planning.planner_config import load_scenario
 
 from ..world import scenarios
+from .interrupts import StopRequests
 from .launcher import finite_or_null
 from .service_agents import EGO_MODES, PLANNER_MODES
 from .trial_statistics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, CONFIDENCE, PAIRED_METRICS, PAIRS,  # noqa: F401
@@ -396,13 +397,16 @@ def run_tasks(tasks: list, jobs: int, on_done: Callable[[], None] = lambda: None
               on_result: Callable[[int, object], None] = lambda i, result: None) -> list:
     """``fn`` (by default :func:`run_task`) of every task, in ``jobs`` spawned worker processes (in this process
     when jobs is 1); ``on_result(i, result)`` as each task's result comes, then ``on_done``, and ``on_wait`` every
-    PROGRESS_EVERY_S while the workers run. Returns the results in the tasks' order."""
+    PROGRESS_EVERY_S while the workers run. Returns the results in the tasks' order. In this process a Ctrl-C
+    that Python swallowed where it landed (a ``__del__``) still stops it, after the task that was running."""
     if jobs == 1:
         out = []
-        for i, t in enumerate(tasks):
-            out.append(fn(t))
-            on_result(i, out[-1])
-            on_done()
+        with StopRequests() as stop:  # a Ctrl-C that Python swallowed (in a __del__) still stops between trials
+            for i, t in enumerate(tasks):
+                out.append(fn(t))
+                on_result(i, out[-1])
+                on_done()
+                stop.check()
         return out
     results: dict[int, tuple[dict, dict | None]] = {}
     ctx = multiprocessing.get_context("spawn")  # never fork: a Zenoh session may be open somewhere
