@@ -40,6 +40,7 @@ def sweep_argv(scenario, out, *extra) -> list[str]:
 
 def sweep_cli(*args, timeout=300, popen=False):
     import os
+    import signal
     import subprocess
     import sys
     from pathlib import Path
@@ -48,8 +49,9 @@ def sweep_cli(*args, timeout=300, popen=False):
     env = {k: v for k, v in os.environ.items() if not k.startswith("CPOD_")}
     env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, "-m", "cpod_common.runner.sweep_cli", *args]
-    if popen:
-        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root, env=env)
+    if popen:  # a Ctrl-C reaches it, even when the tests run where SIGINT is ignored (a shell's background job)
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root, env=env,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=root, env=env)
 
 

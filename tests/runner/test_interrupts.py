@@ -19,6 +19,15 @@ class SwallowsOnCollect:
         time.sleep(0.05)  # the handler runs here, inside __del__
 
 
+@pytest.fixture(autouse=True)
+def ctrl_c_raises():
+    """Python's own SIGINT handler for each test, even where the tests run with SIGINT ignored (a shell's
+    background job inherits SIG_IGN, and Python then leaves it so)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 def trial_where_ctrl_c_is_swallowed(x):
     SwallowsOnCollect()  # collected at once: its __del__ swallows the KeyboardInterrupt
     return x * 10
