@@ -266,9 +266,9 @@ class EgoAgent:
         vehicles = ctx.vehicles + tuple(extra)
         index = {v.id: i for i, v in enumerate(vehicles)}
         # the vehicles standing near the ego hide what is behind them, in the tree's observation as in the belief
-        occluders = [(*standing_boxes([o])[0], index.get(o.id, -1)) for o in objects
-                     if o.id != self.vehicle_id and standing_boxes([o])
-                     and math.hypot(o.x - frame.own.x, o.y - frame.own.y) <= self.cfg.relevance_m]
+        near = [o for o in objects if o.id != self.vehicle_id
+                and math.hypot(o.x - frame.own.x, o.y - frame.own.y) <= self.cfg.relevance_m]
+        occluders = [(*box, index.get(o.id, -1)) for o in near for box in standing_boxes([o])]
         return dataclasses.replace(ctx, vehicles=vehicles, sight=self.unseen.sight,
                                    occluders=np.array(occluders, dtype=float).reshape(-1, 6))
 
