@@ -134,11 +134,12 @@ class OccludedTraffic:
 
     def update(self, dt: float, views: list[View]) -> None:
         """One belief step: move the unseen traffic on by ``dt`` [s], then remove it where the views see."""
+        where = [tuple(float(c) for c in self.network.routes[self.visibility.route_ids[v.route]].point_at(v.s))
+                 for v in views]  # each observer's position, once per view (not per lane)
         for lane in self.lanes:
             lane.advance(dt)
-            for view in views:
-                where = self.network.routes[self.visibility.route_ids[view.route]].point_at(view.s)
-                lane.clear(view, self._on_route(lane, view.route), tuple(float(c) for c in where))
+            for view, xy in zip(views, where):
+                lane.clear(view, self._on_route(lane, view.route), xy)
 
     def _on_route(self, lane: _LaneField, route_index: int):
         """Arc length on the observer's route of the lane's points, when the lane is part of that route."""
